@@ -1,0 +1,1 @@
+"""hullskel HTTP service, SDK and CLI. Computes no geometry: that is worker/."""

@@ -1,0 +1,4 @@
+"""hullskel numerical pipeline: camera -> carve -> field -> critical -> streamlines -> rigid.
+
+Never imports ``service``.
+"""
