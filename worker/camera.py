@@ -116,6 +116,9 @@ class Rig:
 
 def _matrix(value: Any, shape: tuple[int, ...], loc: list, errors: list) -> np.ndarray | None:
     """Numbers of exactly ``shape``, finite, or an error appended (never raises)."""
+    if value is None:
+        errors.append({"loc": loc, "msg": f"is required (numbers of shape {list(shape)})"})
+        return None
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
@@ -133,7 +136,13 @@ def _matrix(value: Any, shape: tuple[int, ...], loc: list, errors: list) -> np.n
 
 
 def _positive_int(value: Any, loc: list, errors: list) -> int | None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+    # isfinite first: int(nan) / int(inf) would raise a bare ValueError / OverflowError.
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or value != int(value)
+    ):
         errors.append({"loc": loc, "msg": "must be a positive integer"})
         return None
     v = int(value)
@@ -147,14 +156,17 @@ def _decompose_P(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """K, R, t from a 3x4 projection matrix (RQ decomposition, positive focal lengths)."""
     import cv2
 
+    # P = s K [R | t] with det K > 0, det R = 1: the sign of det(P[:, :3]) is the sign of s.
+    if np.linalg.det(P[:, :3]) < 0:
+        P = -P
     K, R, c_h = cv2.decomposeProjectionMatrix(P)[:3]
+    # RQ is unique only up to signs of K's columns / R's rows: make K's diagonal positive
+    # (det of the sign flip is +1 because det K > 0 and det R > 0 here).
+    D = np.diag(np.where(np.diag(K) < 0, -1.0, 1.0))
+    K = K @ D
+    R = D @ R
     K = K / K[2, 2]
     c = (c_h[:3] / c_h[3]).ravel()
-    # cv2 may return R with det -1 when P has a negative scale: flip P's sign and redo.
-    if np.linalg.det(R) < 0:
-        K, R, c_h = cv2.decomposeProjectionMatrix(-P)[:3]
-        K = K / K[2, 2]
-        c = (c_h[:3] / c_h[3]).ravel()
     t = -R @ c
     return K, R, t
 
@@ -197,6 +209,9 @@ def _parse_camera(cam: Any, i: int, errors: list) -> Camera | None:
                 errors.append({"loc": [*loc, "K"], "msg": "K is singular"})
             elif not np.allclose(K[2], [0.0, 0.0, 1.0], atol=1e-9):
                 errors.append({"loc": [*loc, "K"], "msg": "last row of K must be [0, 0, 1]"})
+            elif K[1, 0] != 0.0:
+                # the projection (like OpenCV's) never reads K[1, 0]: reject, don't ignore
+                errors.append({"loc": [*loc, "K"], "msg": "K[1][0] must be 0 (upper triangular)"})
         if R is not None:
             err = np.abs(R.T @ R - np.eye(3)).max()
             if err > 1e-6 or np.linalg.det(R) < 0:
@@ -238,7 +253,7 @@ def parse_rig(data: Any) -> Rig:
         raise RigError([{"loc": ["rig"], "msg": "must be a JSON object"}])
     errors: list[dict[str, Any]] = []
     units = data.get("units", "mm")
-    if units not in UNIT_MM:
+    if not isinstance(units, str) or units not in UNIT_MM:
         errors.append({"loc": ["units"], "msg": f"must be one of {sorted(UNIT_MM)}, got {units!r}"})
     up = _matrix(data.get("up", [0.0, 0.0, 1.0]), (3,), ["up"], errors)
     if up is not None:

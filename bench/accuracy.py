@@ -1,0 +1,254 @@
+"""Accuracy of the rigid skeleton (MPJPE per joint and per group) on generated captures.
+
+    .venv/bin/python bench/accuracy.py --quick            # a few frames, < 2 min
+    .venv/bin/python bench/accuracy.py                    # every group, ~10 min on 2 cores
+    .venv/bin/python bench/accuracy.py --skeleton thinning  # only the 3-D thinning baseline
+
+Each frame is carved from generated silhouettes (fixed seeds), skeletonised by our
+repulsive-force curve skeleton (``worker.pipeline.run_frame``) and, as the baseline, by
+3-D thinning (``skimage.morphology.skeletonize``) fed to the same rigid stage. It prints
+MPJPE (mm) per joint and group, the share of frames with all 15 joints, the share with
+left/right right, with and without the true segment lengths, and the rigid stage's
+median time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from worker.rigid import JOINT_NAMES, RigidError, rigid_skeleton  # noqa: E402
+
+_OFFSETS = np.array([(dz, dy, dx) for dz in (-1, 0, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1)
+                     if (dz, dy, dx) != (0, 0, 0)])
+
+
+def thinning_polylines(occupancy: np.ndarray, origin: np.ndarray,
+                       voxel_size: float) -> list[np.ndarray]:
+    """3-D thinning skeleton (skimage) traced into world-space polylines ``[(M, 3)]``.
+
+    Chains of 26-connected skeleton voxels are cut at voxels whose neighbour count is not
+    two (ends and junctions); cycles are cut at an arbitrary voxel.
+    """
+    from skimage.morphology import skeletonize
+
+    skel = skeletonize(np.asarray(occupancy, dtype=bool)) > 0
+    vox = np.argwhere(skel)  # (N, 3) z, y, x
+    if len(vox) == 0:
+        return []
+    index = {tuple(v): i for i, v in enumerate(vox.tolist())}
+    nbrs: list[list[int]] = []
+    for v in vox:
+        nb = [index.get(tuple(v + o)) for o in _OFFSETS]
+        nbrs.append([j for j in nb if j is not None])
+    deg = np.array([len(n) for n in nbrs])
+    seen_edge: set[tuple[int, int]] = set()
+    chains: list[list[int]] = []
+    nodes = [i for i in range(len(vox)) if deg[i] != 2]
+
+    def walk(a: int, b: int) -> list[int]:
+        chain = [a, b]
+        seen_edge.add((min(a, b), max(a, b)))
+        prev, cur = a, b
+        while deg[cur] == 2:
+            nxt = [j for j in nbrs[cur] if j != prev]
+            if not nxt:
+                break
+            e = (min(cur, nxt[0]), max(cur, nxt[0]))
+            if e in seen_edge:
+                break
+            seen_edge.add(e)
+            prev, cur = cur, nxt[0]
+            chain.append(cur)
+        return chain
+
+    for a in nodes:
+        if deg[a] == 0:
+            chains.append([a])
+        for b in nbrs[a]:
+            if (min(a, b), max(a, b)) not in seen_edge:
+                chains.append(walk(a, b))
+    for a in range(len(vox)):  # pure cycles
+        for b in nbrs[a]:
+            if (min(a, b), max(a, b)) not in seen_edge:
+                chains.append(walk(a, b))
+    xyz = vox[:, ::-1].astype(np.float64)
+    return [np.asarray(origin, dtype=np.float64) + voxel_size * xyz[c] for c in chains]
+
+
+def mpjpe(pred: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> dict[str, float]:
+    """Per-joint Euclidean error (same units as the inputs)."""
+    return {n: float(np.linalg.norm(np.asarray(pred[n]) - np.asarray(truth[n]))) for n in JOINT_NAMES}
+
+
+def left_right_ok(pred: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> bool:
+    """True when the labelled assignment is closer to the truth than the mirrored one."""
+    pairs = [(f"left_{j}", f"right_{j}") for j in ("hip", "knee", "ankle", "shoulder", "elbow",
+                                                   "wrist")]
+    same = swapped = 0.0
+    for a, b in pairs:
+        same += np.linalg.norm(pred[a] - truth[a]) + np.linalg.norm(pred[b] - truth[b])
+        swapped += np.linalg.norm(pred[a] - truth[b]) + np.linalg.norm(pred[b] - truth[a])
+    return bool(same <= swapped)
+
+
+def _rigid_on(polylines, hull, up, params):
+    t0 = time.perf_counter()
+    try:
+        r = rigid_skeleton(polylines, hull, up, params)
+    except RigidError as exc:
+        return None, (time.perf_counter() - t0) * 1e3, str(exc)
+    return r, (time.perf_counter() - t0) * 1e3, None
+
+
+UPRIGHT = ("a_pose", "t_pose", "stand", "walk", "kick")
+MOCAP = ("walk", "run", "jog", "jump", "punch", "kick", "dance_a", "zombie_walk")
+HARD = ("crawl", "cartwheel", "getup_faceup", "roll", "backflip", "sideflip")
+
+
+def frames(quick: bool) -> list[tuple[str, dict]]:
+    """(group, make_capture kwargs) for every benchmark frame; fixed seeds."""
+    out: list[tuple[str, dict]] = []
+    n_up = 2 if quick else len(UPRIGHT)
+    seeds = (1,) if quick else (1, 2)
+    for seed in seeds:
+        for i, pose in enumerate(UPRIGHT[:n_up]):
+            yaw = 0.0 if seed == 1 else 37.0 * (i + 1)
+            subj = None if seed == 1 else "random"
+            out.append(("clean7", dict(pose=pose, n_cameras=7, seed=seed, yaw_deg=yaw, subject=subj)))
+            out.append(("noise7", dict(pose=pose, n_cameras=7, noise="realistic", seed=seed,
+                                       yaw_deg=yaw, subject=subj)))
+            out.append(("cams4", dict(pose=pose, n_cameras=4, seed=seed, yaw_deg=yaw, subject=subj)))
+            if not quick:
+                out.append(("distort8", dict(pose=pose, n_cameras=8, distortion=True, seed=seed,
+                                             yaw_deg=yaw, subject=subj)))
+                out.append(("calib7", dict(pose=pose, n_cameras=7, noise={"calibration": [0.5, 8.0]},
+                                           seed=seed, yaw_deg=yaw, subject=subj)))
+    if not quick:
+        for clip in MOCAP:
+            for k in (0.3, 0.7):
+                out.append(("mocap", dict(pose=f"deepmimic:{clip}:{k}", n_cameras=7, seed=3)))
+        for clip in HARD:
+            out.append(("hard", dict(pose=f"deepmimic:{clip}:0.5", n_cameras=7, seed=4)))
+    return out
+
+
+def _capture(kw: dict):
+    from worker.synthetic import clip_frames, make_capture
+
+    kw = dict(kw)
+    pose = kw["pose"]
+    if pose.startswith("deepmimic:"):
+        _, clip, frac = pose.split(":")
+        fr = clip_frames(clip, "deepmimic")
+        kw["pose"] = fr[int(float(frac) * (len(fr) - 1))]
+    return make_capture(**kw)
+
+
+def _skeletons(hull, which: str):
+    """{name: (polylines, seconds)} for the requested skeleton inputs."""
+    out = {}
+    if which in ("both", "ours"):
+        from worker.streamlines import curve_skeleton
+
+        t0 = time.perf_counter()
+        sk = curve_skeleton(hull.occupancy, hull.origin, hull.voxel_size)
+        out["ours"] = (sk.polylines, time.perf_counter() - t0)
+    if which in ("both", "thinning"):
+        t0 = time.perf_counter()
+        pl = thinning_polylines(hull.occupancy, hull.origin, hull.voxel_size)
+        out["thinning"] = (pl, time.perf_counter() - t0)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="a few frames (< 2 min)")
+    ap.add_argument("--skeleton", choices=("both", "ours", "thinning"), default="both")
+    ap.add_argument("--resolution", type=int, default=128)
+    ap.add_argument("--verbose", action="store_true", help="one line per frame")
+    args = ap.parse_args(argv)
+    from worker.carve import CarveError, carve_hull
+
+    records = []  # (skeleton, lengths, group, errors|None, lr_ok, ms, error)
+    t_start = time.perf_counter()
+    for group, kw in frames(args.quick):
+        cap = _capture(kw)
+        try:
+            hull = carve_hull(cap.rig, cap.silhouettes, args.resolution)
+        except CarveError as exc:
+            for sk in ("ours", "thinning"):
+                for given in (False, True):
+                    records.append((sk, given, group, None, False, math.nan, f"carve: {exc}"))
+            continue
+        truth = cap.joints
+        for sk, (pl, _) in _skeletons(hull, args.skeleton).items():
+            for given in (False, True):
+                params = {"subject": {"segment_lengths": cap.truth["segment_lengths"]}} if given else {}
+                r, ms, err = _rigid_on(pl, hull, cap.rig.up, params)
+                if r is None:
+                    records.append((sk, given, group, None, False, ms, err))
+                    continue
+                e = mpjpe(r.joints, truth)
+                ok = left_right_ok(r.joints, truth)
+                records.append((sk, given, group, e, ok, ms, None))
+                if args.verbose:
+                    print(f"{sk:8s} {'L' if given else '-'} {group:8s} {str(kw['pose'])[:28]:28s} "
+                          f"{np.mean(list(e.values())):6.1f} mm lr={'ok' if ok else 'X'} "
+                          f"{ms:5.1f} ms conf_lr={r.confidence['left_right']:.2f}")
+    _report(records)
+    print(f"\n[{len(frames(args.quick))} frames, resolution {args.resolution}, "
+          f"{time.perf_counter() - t_start:.0f} s]")
+    return 0
+
+
+def _report(records) -> None:
+    groups = sorted({r[2] for r in records}, key=lambda g: ("clean7", "noise7", "cams4", "distort8",
+                                                         "calib7", "mocap", "hard").index(g))
+    print("\nMPJPE mm per group (mean over frames and joints); all15 = share of frames with 15 "
+          "joints; lr = share with left/right right")
+    print(f"{'skeleton':9s} {'lengths':8s} " + " ".join(f"{g:>22s}" for g in groups))
+    for sk in ("ours", "thinning"):
+        for given in (False, True):
+            rs = [r for r in records if r[0] == sk and r[1] == given]
+            if not rs:
+                continue
+            cells = []
+            for g in groups:
+                gr = [r for r in rs if r[2] == g]
+                ok = [r for r in gr if r[3] is not None]
+                m = np.mean([np.mean(list(r[3].values())) for r in ok]) if ok else math.nan
+                all15 = len(ok) / max(len(gr), 1)
+                lr = np.mean([r[4] for r in gr]) if gr else math.nan
+                cells.append(f"{m:6.1f} a{all15:4.0%} lr{lr:4.0%}")
+            print(f"{sk:9s} {'given' if given else 'est.':8s} " + " ".join(f"{c:>22s}" for c in cells))
+    print("\nMPJPE mm per joint (upright groups: clean7, noise7, cams4, distort8, calib7)")
+    print(f"{'skeleton':9s} {'lengths':8s} " + " ".join(f"{n.replace('left_', 'l_').replace('right_', 'r_'):>10s}"
+                                                 for n in JOINT_NAMES))
+    for sk in ("ours", "thinning"):
+        for given in (False, True):
+            rs = [r for r in records if r[0] == sk and r[1] == given and r[3] is not None
+                  and r[2] not in ("mocap", "hard")]
+            if not rs:
+                continue
+            print(f"{sk:9s} {'given' if given else 'est.':8s} "
+                  + " ".join(f"{np.mean([r[3][n] for r in rs]):10.1f}" for n in JOINT_NAMES))
+    for sk in ("ours", "thinning"):
+        ms = [r[5] for r in records if r[0] == sk and np.isfinite(r[5])]
+        if ms:
+            print(f"rigid stage on {sk}: median {np.median(ms):.1f} ms, max {np.max(ms):.1f} ms "
+                  f"over {len(ms)} runs")
+    fails = [r for r in records if r[6]]
+    for r in fails[:10]:
+        print(f"failed: {r[0]} {r[2]}: {r[6]}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

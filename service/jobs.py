@@ -1,0 +1,650 @@
+"""Queue, dispatch, state machine, retries, idempotency and metrics of jobs.
+
+A job is ``queued`` until a worker picks it up (``running``, ``worker`` recorded), then
+``succeeded`` | ``failed`` | ``cancelled``.  The queue lives in SQLite, so a restarted service
+finds every job it had; the dispatcher hands at most ``executor.capacity`` jobs to the
+executor at a time, so a queued job can always be cancelled without touching a worker.
+A worker that dies takes only its own job down: the pool is rebuilt and that job retried
+until ``max_attempts`` runs, then failed.  The service computes no geometry; validation
+here calls the pipeline's own parsers.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import hashlib
+import json
+import logging
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
+from prometheus_client.core import GaugeMetricFamily
+
+from service.models import TERMINAL
+from service.settings import Settings
+from service.store import IdempotencyConflict, Store, now_rfc3339
+
+log = logging.getLogger("hullskel.jobs")
+
+PROBLEM_BASE = "https://hullskel.dev/problems/"
+STAGE_WEIGHT = {"carving": 0.05, "field": 0.35, "skeleton": 0.6, "rigid": 0.85, "done": 1.0}
+
+
+class ProblemError(Exception):
+    """An HTTP problem (RFC 9457) raised anywhere below a route."""
+
+    def __init__(self, status: int, title: str, detail: str = "", *, slug: str | None = None,
+                 errors: list[dict] | None = None, headers: dict[str, str] | None = None,
+                 **extra: Any):
+        self.status, self.title, self.detail = status, title, detail
+        self.slug = slug or title.lower().replace(" ", "-")
+        self.errors, self.headers, self.extra = errors, headers or {}, extra
+        super().__init__(f"{status} {title}: {detail}")
+
+    def body(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"type": PROBLEM_BASE + self.slug, "title": self.title,
+                               "status": self.status, "detail": self.detail}
+        if self.errors is not None:
+            out["errors"] = self.errors
+        out.update(self.extra)
+        return out
+
+
+def invalid(errors: list[dict], detail: str | None = None) -> ProblemError:
+    detail = detail or "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errors)
+    return ProblemError(422, "Invalid input", detail, slug="invalid-input", errors=errors)
+
+
+def _json_default(obj: Any) -> Any:
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    if hasattr(obj, "item"):
+        return obj.item()
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def dumps(obj: Any) -> str:
+    return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":"))
+
+
+# --------------------------------------------------------------------------- submission
+
+
+@dataclass
+class Submission:
+    """A parsed ``POST /v1/jobs`` body, before validation."""
+
+    rig: Any = None
+    rig_id: str | None = None
+    pngs: dict[str, bytes] = field(default_factory=dict)
+    params: Any = None
+    volume: bytes | None = None
+    volume_job_id: str | None = None
+    idempotency_key: str | None = None
+    errors: list[dict] = field(default_factory=list)  # found while parsing the body
+
+
+def b64decode(text: Any, loc: list, errors: list) -> bytes | None:
+    if not isinstance(text, str):
+        errors.append({"loc": loc, "msg": "must be a base64 string"})
+        return None
+    try:
+        return base64.b64decode(text, validate=True)
+    except ValueError:
+        errors.append({"loc": loc, "msg": "not valid base64"})
+        return None
+
+
+def check_png(data: bytes, width: int, height: int, loc: list) -> str | None:
+    """Why ``data`` is not a usable silhouette for a ``width`` x ``height`` camera, or None.
+
+    Only the 33-byte header is read: a header claiming 60000x60000 costs nothing.
+    """
+    from worker.pipeline import png_header
+
+    try:
+        w, h, depth, colour = png_header(data)
+    except ValueError as exc:
+        return str(exc)
+    if (w, h) != (width, height):
+        return f"image is {w}x{h}, camera expects {width}x{height}"
+    if depth not in (1, 2, 4, 8, 16) or colour not in (0, 2, 3, 4, 6):
+        return f"unsupported PNG (bit depth {depth}, colour type {colour})"
+    return None
+
+
+def request_hash(kind: str, rig: dict | None, rig_id: str | None, params: dict,
+                 pngs: dict[str, bytes], volume: bytes | None, volume_job_id: str | None) -> str:
+    canon = {
+        "kind": kind, "rig": rig if rig_id is None else None, "rig_id": rig_id, "params": params,
+        "silhouettes": {k: hashlib.sha256(v).hexdigest() for k, v in sorted(pngs.items())},
+        "volume": hashlib.sha256(volume).hexdigest() if volume is not None else None,
+        "volume_job_id": volume_job_id,
+    }
+    return hashlib.sha256(json.dumps(canon, sort_keys=True, default=str).encode()).hexdigest()
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+class Metrics:
+    """Prometheus metrics on a registry of their own (one per app, so tests can make many)."""
+
+    def __init__(self, store: Store, queue_depth: Any):
+        self.registry = CollectorRegistry(auto_describe=True)
+        self.finished = Counter("hullskel_jobs_finished_total", "Jobs that ended, by status",
+                                ["status"], registry=self.registry)
+        self.submitted = Counter("hullskel_jobs_submitted_total", "Jobs accepted",
+                                 registry=self.registry)
+        self.rejected = Counter("hullskel_jobs_rejected_total", "Submissions refused, by reason",
+                                ["reason"], registry=self.registry)
+        self.stage_seconds = Histogram(
+            "hullskel_stage_duration_seconds", "Time jobs spend in each pipeline stage",
+            ["stage"], registry=self.registry,
+            buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60))
+        self.job_seconds = Histogram(
+            "hullskel_job_duration_seconds", "Run time of finished jobs (start to end)",
+            registry=self.registry,
+            buckets=(0.05, 0.1, 0.25, 0.5, 1, 2, 5, 10, 30, 60, 120))
+        self.queue_wait = Histogram("hullskel_queue_wait_seconds", "Time from submit to start",
+                                    registry=self.registry)
+        self.worker_restarts = Counter("hullskel_worker_restarts_total",
+                                       "Pool rebuilds after a worker process died",
+                                       registry=self.registry)
+        self.retries = Counter("hullskel_job_retries_total", "Jobs re-run after a worker died",
+                               registry=self.registry)
+        depth = Gauge("hullskel_queue_depth", "Jobs queued, not yet running",
+                      registry=self.registry)
+        depth.set_function(queue_depth)
+        self.registry.register(_JobsByStatus(store))
+
+
+class _JobsByStatus:
+    def __init__(self, store: Store):
+        self.store = store
+
+    def describe(self):
+        return [GaugeMetricFamily("hullskel_jobs", "Jobs in the store, by status", labels=["status"])]
+
+    def collect(self):
+        g = GaugeMetricFamily("hullskel_jobs", "Jobs in the store, by status", labels=["status"])
+        for status, n in self.store.count_by_status().items():
+            g.add_metric([status], n)
+        yield g
+
+
+# --------------------------------------------------------------------------- manager
+
+
+@dataclass
+class _Running:
+    future: Any = None
+    worker: str | None = None
+    stage: str = "queued"
+    stage_since: float = 0.0
+    progress: float = 0.0
+    written: float = 0.0
+    started: float | None = None
+
+
+class JobManager:
+    """Owns the executor, the dispatcher thread and the long-poll events of one app."""
+
+    def __init__(self, settings: Settings, store: Store, executor: Any):
+        self.settings = settings
+        self.store = store
+        self.executor = executor
+        self.metrics = Metrics(store, self.queue_depth)
+        self._cond = threading.Condition()
+        self._inflight: dict[str, _Running] = {}
+        self._broken: list[tuple[str, _Running]] = []
+        self._stopping = False
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._waiters: dict[str, asyncio.Event] = {}
+        self._avg_job_s = 2.0
+        self._queued = 0
+        self._thread: threading.Thread | None = None
+        self.start_error: str | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def ready(self) -> bool:
+        return bool(getattr(self.executor, "ready", False)) and not self._stopping
+
+    def start(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        requeued, cancelled = self.store.recover()
+        if requeued or cancelled:
+            log.info("recovered after restart: %d jobs requeued, %d cancelled", requeued, cancelled)
+        self._queued = self.store.count_by_status()["queued"]
+        self._thread = threading.Thread(target=self._run, name="hullskel-dispatch", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        try:
+            self.executor.shutdown()
+        except Exception:  # noqa: BLE001
+            log.exception("executor shutdown failed")
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+
+    def _run(self) -> None:
+        try:
+            self.executor.start(self._on_progress)
+        except Exception as exc:  # noqa: BLE001 - readiness stays 503 and says why
+            self.start_error = f"{type(exc).__name__}: {exc}"
+            log.exception("executor failed to start")
+            return
+        while True:
+            with self._cond:
+                while not self._stopping and not self._broken and (
+                        len(self._inflight) >= self.executor.capacity or not self.executor.ready):
+                    self._cond.wait(timeout=1.0)
+                if self._stopping:
+                    return
+                broken = bool(self._broken)
+            if broken:
+                self._recover_pool()
+                continue
+            job_id = self.store.next_queued(set(self._inflight))
+            if job_id is None:
+                with self._cond:
+                    self._cond.wait(timeout=0.5)
+                continue
+            self._dispatch(job_id)
+
+    def _dispatch(self, job_id: str) -> None:
+        try:
+            rig, params, pngs, volume = self.store.job_inputs(job_id)
+            job = self.store.get_job(job_id)
+            if job and job["source_job"] and volume is None:
+                volume = self.store.volume_path(job["source_job"]).read_bytes()
+        except (OSError, IndexError) as exc:
+            self._fail(job_id, 500, "Job inputs lost", f"{type(exc).__name__}: {exc}", "inputs-lost")
+            return
+        payload = {"kind": params.get("kind", "full"), "rig": rig, "silhouettes": pngs,
+                   "params": params, "volume": volume}
+        running = _Running(stage_since=time.monotonic())
+        with self._cond:
+            self._inflight[job_id] = running
+        try:
+            running.future = self.executor.submit(job_id, payload)
+        except Exception as exc:  # noqa: BLE001 - a broken pool: rebuild, then retry the job
+            with self._cond:
+                self._inflight.pop(job_id, None)
+                if self.executor.is_worker_death(exc):
+                    self._broken.append((job_id, _Running()))
+                self._cond.notify_all()
+            if not self.executor.is_worker_death(exc):
+                self._fail(job_id, 500, "Executor error", f"{type(exc).__name__}: {exc}",
+                           "executor-error")
+            return
+        running.future.add_done_callback(lambda f: self._on_done(job_id, f))
+
+    # ------------------------------------------------------------------ worker events
+    def _on_progress(self, event: Any) -> None:
+        with self._cond:
+            running = self._inflight.get(event.job_id)
+        if running is None:
+            return
+        now = time.monotonic()
+        if event.stage == "started":
+            running.worker, running.started = event.worker, event.at
+            running.stage, running.stage_since = "started", now
+            job = self.store.get_job(event.job_id)
+            first = "field" if job and job["kind"] == "skeleton" else "carving"
+            if self.store.update_job(event.job_id, ("queued",), status="running", stage=first,
+                                     progress=0.0, started_at=now_rfc3339(event.at),
+                                     worker=event.worker, attempts=(job or {}).get("attempts", 0) + 1):
+                self._queued = max(0, self._queued - 1)
+                self.metrics.queue_wait.observe(max(0.0, event.at - _parse_ts(job["created_at"])))
+                log.info("job started", extra={"job_id": event.job_id, "worker": event.worker})
+            return
+        fraction = max(running.progress, min(1.0, float(event.fraction)))
+        if event.stage != running.stage:
+            if running.stage not in ("queued", "started"):
+                self.metrics.stage_seconds.labels(running.stage).observe(now - running.stage_since)
+            running.stage, running.stage_since = event.stage, now
+        elif fraction - running.written < 0.05:
+            return
+        running.progress = running.written = fraction
+        if event.stage in STAGE_WEIGHT:
+            self.store.update_job(event.job_id, ("running",), stage=event.stage,
+                                  progress=round(fraction, 4))
+
+    def _on_done(self, job_id: str, future: Any) -> None:
+        with self._cond:
+            running = self._inflight.pop(job_id, None) or _Running()
+            if self._stopping:
+                return  # left 'running' in the store: the next start requeues it
+            try:
+                outcome = future.result()
+            except BaseException as exc:  # noqa: BLE001
+                if self.executor.is_worker_death(exc):
+                    self._broken.append((job_id, running))
+                    self._cond.notify_all()
+                    return
+                outcome = {"ok": False, "error": {"kind": "internal", "step": "", "loc": [],
+                                                  "detail": f"{type(exc).__name__}: {exc}"}}
+            self._cond.notify_all()
+        try:
+            self._finish(job_id, running, outcome)
+        except Exception:  # noqa: BLE001 - never lose the dispatcher to one bad result
+            log.exception("finishing job failed", extra={"job_id": job_id})
+            self._fail(job_id, 500, "Result not stored", "the result could not be stored",
+                       "internal")
+
+    def _finish(self, job_id: str, running: _Running, outcome: dict) -> None:
+        now = time.monotonic()
+        if running.stage not in ("queued", "started"):
+            self.metrics.stage_seconds.labels(running.stage).observe(now - running.stage_since)
+        extra = {}
+        if outcome.get("worker"):
+            extra["worker"] = outcome["worker"]
+        if outcome.get("started_at"):
+            extra["started_at"] = now_rfc3339(outcome["started_at"])
+            elapsed = time.time() - outcome["started_at"]
+            self.metrics.job_seconds.observe(elapsed)
+            self._avg_job_s = 0.8 * self._avg_job_s + 0.2 * elapsed
+        job = self.store.get_job(job_id)
+        if job is None:
+            return
+        if job["status"] == "queued":  # it ended before its 'started' event was handled
+            self._queued = max(0, self._queued - 1)
+            if outcome.get("worker"):
+                extra["attempts"] = job["attempts"] + 1
+        if outcome["ok"] and not job["cancel_requested"]:
+            result = dict(outcome["result"])
+            volume = result.pop("volume_npz", None)
+            done = self.store.finish_job(job_id, "succeeded", result=dumps(result), volume=volume,
+                                         stage="done", progress=1.0, **extra)
+            status = "succeeded"
+        elif job["cancel_requested"] or outcome["error"]["kind"] == "cancelled":
+            done = self.store.finish_job(job_id, "cancelled", **extra)
+            status = "cancelled"
+        else:
+            err = outcome["error"]
+            if err["kind"] == "input":
+                problem = ProblemError(422, "Invalid input", err["detail"], slug="invalid-input",
+                                       errors=[{"loc": err.get("loc") or [], "msg": err["detail"]}],
+                                       step=err["step"]).body()
+            elif err["kind"] == "pipeline":
+                no_body = err["step"] == "carving"
+                problem = ProblemError(422, "No body found" if no_body else "Pipeline failed",
+                                       err["detail"], slug="no-body" if no_body else "pipeline-failed",
+                                       step=err["step"]).body()
+            else:
+                problem = ProblemError(500, "Internal error", err["detail"], slug="internal",
+                                       step=err.get("step", "")).body()
+            done = self.store.finish_job(job_id, "failed", error=problem, **extra)
+            status = "failed"
+        if done:
+            self._ended(job_id, status)
+
+    def _fail(self, job_id: str, status: int, title: str, detail: str, slug: str) -> None:
+        job = self.store.get_job(job_id)
+        if job is not None and job["status"] == "queued":
+            self._queued = max(0, self._queued - 1)
+        problem = ProblemError(status, title, detail, slug=slug).body()
+        if self.store.finish_job(job_id, "failed", error=problem):
+            self._ended(job_id, "failed")
+
+    def _ended(self, job_id: str, status: str) -> None:
+        self.store.drop_inputs(job_id)
+        self.executor.forget(job_id)
+        self.metrics.finished.labels(status).inc()
+        log.info("job %s", status, extra={"job_id": job_id})
+        self._wake(job_id)
+
+    def _recover_pool(self) -> None:
+        """A worker died: wait for the pool's other jobs to fail too, blame, rebuild, requeue."""
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            with self._cond:
+                if not self._inflight:
+                    break
+            time.sleep(0.05)
+        time.sleep(0.2)  # let the last 'started' events drain
+        with self._cond:
+            broken, self._broken = self._broken, []
+        blamed = {jid for jid, r in broken if r.worker and self._died_by_itself(r.worker)}
+        if not blamed:  # cannot tell which: every job that had started is suspect
+            blamed = {jid for jid, r in broken if r.worker}
+        if not blamed:  # not even that (events lost): all of them, so no job loops forever
+            blamed = {jid for jid, _ in broken if jid}
+        log.warning("worker died; rebuilding the pool (jobs %s suspected)", sorted(blamed))
+        self.metrics.worker_restarts.inc()
+        for job_id, _ in broken:
+            job = self.store.get_job(job_id)
+            if job is None or job["status"] in TERMINAL:
+                continue
+            if job["cancel_requested"]:
+                if self.store.finish_job(job_id, "cancelled"):
+                    self._ended(job_id, "cancelled")
+                continue
+            if job_id in blamed and job["attempts"] >= self.settings.max_attempts:
+                self._fail(job_id, 500, "Worker died",
+                           f"the worker process died while running this job, "
+                           f"{job['attempts']} times; it was not retried again", "worker-died")
+                continue
+            if job_id in blamed and job["status"] == "queued":
+                # It never reported its start, yet it was the one running: count the run.
+                self.store.update_job(job_id, ("queued",), attempts=job["attempts"] + 1)
+                if job["attempts"] + 1 >= self.settings.max_attempts:
+                    self._fail(job_id, 500, "Worker died",
+                               "the worker process died while running this job, "
+                               f"{job['attempts'] + 1} times; it was not retried again",
+                               "worker-died")
+                continue
+            if job["status"] == "running":
+                attempts = job["attempts"] if job_id in blamed else max(0, job["attempts"] - 1)
+                if self.store.update_job(job_id, ("running",), status="queued", stage="queued",
+                                         progress=0.0, started_at=None, worker=None,
+                                         attempts=attempts):
+                    self._queued += 1
+                if job_id in blamed:
+                    self.metrics.retries.inc()
+                    log.warning("job requeued after its worker died", extra={"job_id": job_id})
+        try:
+            self.executor.rebuild()
+        except Exception:  # noqa: BLE001
+            log.exception("pool rebuild failed; retrying in 1 s")
+            time.sleep(1.0)
+            with self._cond:
+                self._broken.append(("", _Running()))
+
+    def _died_by_itself(self, worker: str) -> bool:
+        check = getattr(self.executor, "exit_code", None)
+        code = check(worker) if check else None
+        return code is not None and code != -signal.SIGTERM
+
+    def _wake(self, job_id: str) -> None:
+        if self._loop is None:
+            return
+
+        def wake() -> None:
+            ev = self._waiters.pop(job_id, None)
+            if ev is not None:
+                ev.set()
+
+        try:
+            self._loop.call_soon_threadsafe(wake)
+        except RuntimeError:  # loop closed at shutdown
+            pass
+
+    # ------------------------------------------------------------------ API operations
+    def queue_depth(self) -> int:
+        return self._queued
+
+    def retry_after(self, ahead: int | None = None) -> int:
+        ahead = self._queued if ahead is None else ahead
+        est = self._avg_job_s * (ahead / max(1, self.executor.capacity) + 1)
+        return int(min(120, max(1, math.ceil(est))))
+
+    def validate(self, sub: Submission) -> tuple[str, dict, dict, dict[str, bytes], bytes | None, str | None]:
+        """(kind, rig dict, params, pngs, volume, source job) or a 4xx ProblemError."""
+        from worker.camera import RigError, parse_rig
+        from worker.pipeline import InputError, parse_params
+
+        errors = list(sub.errors)
+        params = sub.params if sub.params is not None else {}
+        kind = "full"
+        try:
+            kind = parse_params(params).kind
+        except InputError as exc:
+            errors.append({"loc": exc.loc, "msg": exc.detail})
+        except (TypeError, ValueError, OverflowError) as exc:
+            errors.append({"loc": ["params"], "msg": f"invalid: {exc}"})
+        source_job = None
+        volume = sub.volume
+        rig_dict = sub.rig
+        if sub.volume_job_id is not None:
+            src = self.store.get_job(sub.volume_job_id)
+            if src is None or src["kind"] != "carve":
+                errors.append({"loc": ["volume_job_id"], "msg": "no carve job with this id"})
+            elif src["status"] in ("queued", "running"):
+                raise ProblemError(409, "Volume not ready",
+                                   f"carve job {sub.volume_job_id} is {src['status']}",
+                                   slug="not-ready")
+            elif not src["has_volume"]:
+                errors.append({"loc": ["volume_job_id"],
+                               "msg": f"carve job {sub.volume_job_id} has no volume ({src['status']})"})
+            else:
+                source_job = sub.volume_job_id
+                if rig_dict is None and sub.rig_id is None:
+                    rig_dict = self.store.job_rig(source_job)
+        if sub.rig_id is not None:
+            if rig_dict is not None and sub.volume_job_id is None:
+                errors.append({"loc": ["rig"], "msg": "give rig or rig_id, not both"})
+            stored = self.store.get_rig(sub.rig_id)
+            if stored is None:
+                errors.append({"loc": ["rig_id"], "msg": f"no rig with id {sub.rig_id!r}"})
+            else:
+                stored.pop("id"), stored.pop("created_at")
+                rig_dict = stored
+        rig = None
+        if rig_dict is None:
+            if not any(e["loc"][:1] in (["rig"], ["rig_id"]) for e in errors):
+                errors.append({"loc": ["rig"], "msg": "a rig or rig_id is required"})
+        else:
+            try:
+                rig = parse_rig(rig_dict)
+            except RigError as exc:
+                errors.extend({"loc": ["rig", *e["loc"]], "msg": e["msg"]} for e in exc.errors)
+        pngs = sub.pngs
+        if kind == "skeleton":
+            pngs = {}
+            if volume is None and source_job is None and not any(
+                    e["loc"][:1] == ["volume_job_id"] for e in errors):
+                errors.append({"loc": ["volume"],
+                               "msg": "a skeleton job needs a volume (.npz) or volume_job_id"})
+            if volume is not None:
+                from worker.pipeline import volume_from_npz
+                try:
+                    volume_from_npz(volume)
+                except InputError as exc:
+                    errors.append({"loc": exc.loc, "msg": exc.detail})
+        elif rig is not None:
+            names = set(rig.names)
+            for name in sorted(set(pngs) - names):
+                errors.append({"loc": ["silhouettes", name],
+                               "msg": f"no camera named {name!r} in the rig"})
+            for cam in rig.cameras:
+                if cam.name not in pngs:
+                    errors.append({"loc": ["silhouettes", cam.name],
+                                   "msg": f"no silhouette for camera {cam.name!r}"})
+                    continue
+                why = check_png(pngs[cam.name], cam.width, cam.height, ["silhouettes", cam.name])
+                if why:
+                    errors.append({"loc": ["silhouettes", cam.name], "msg": why})
+        if errors:
+            raise invalid(errors)
+        assert isinstance(rig_dict, dict)
+        return kind, rig_dict, params, pngs, volume, source_job
+
+    def submit(self, sub: Submission) -> tuple[dict, bool]:
+        """Validate and queue; (job, replayed).  4xx ProblemError on bad input or full queue."""
+        kind, rig, params, pngs, volume, source_job = self.validate(sub)
+        digest = request_hash(kind, rig, sub.rig_id, params, pngs, volume, source_job)
+        if sub.idempotency_key is not None:
+            existing = self.store.job_by_key(sub.idempotency_key)
+            if existing is not None:
+                return self._replay(existing, digest)
+        if self._queued >= self.settings.max_queue:
+            self.metrics.rejected.labels("queue_full").inc()
+            raise ProblemError(429, "Queue full", f"{self._queued} jobs are queued; try later",
+                               slug="queue-full",
+                               headers={"Retry-After": str(self.retry_after())})
+        params = {**params, "kind": kind}
+        try:
+            job = self.store.create_job(kind=kind, rig=rig, params=params, pngs=pngs,
+                                        volume=volume, source_job=source_job,
+                                        idempotency_key=sub.idempotency_key, request_hash=digest)
+        except IdempotencyConflict as exc:
+            return self._replay(exc.existing, digest)
+        self._queued += 1
+        self.metrics.submitted.inc()
+        log.info("job queued", extra={"job_id": job["id"], "kind": kind})
+        with self._cond:
+            self._cond.notify_all()
+        return job, False
+
+    def _replay(self, existing: dict, digest: str) -> tuple[dict, bool]:
+        if existing.get("request_hash") != digest:
+            raise ProblemError(
+                422, "Idempotency key reused", "this Idempotency-Key was used with a different body",
+                slug="idempotency-key-reused",
+                errors=[{"loc": ["header", "Idempotency-Key"], "msg": "used with a different body"}])
+        existing.pop("request_hash", None)
+        return existing, True
+
+    def cancel(self, job_id: str) -> tuple[dict, bool]:
+        """(job, done_now).  Queued: cancelled at once; running: the worker stops at its next stage."""
+        job = self.store.get_job(job_id)
+        if job is None:
+            raise ProblemError(404, "Not found", f"no job {job_id}", slug="not-found")
+        if job["status"] == "cancelled":
+            return job, True
+        if job["status"] in TERMINAL:
+            raise ProblemError(409, "Job already finished", f"job {job_id} is {job['status']}",
+                               slug="job-finished")
+        self.store.update_job(job_id, ("queued", "running"), cancel_requested=1)
+        with self._cond:
+            inflight = job_id in self._inflight
+        if inflight:
+            self.executor.cancel(job_id)
+            job = self.store.get_job(job_id)
+            return job, job["status"] == "cancelled"  # type: ignore[index]
+        if self.store.finish_job(job_id, "cancelled"):
+            self._queued = max(0, self._queued - 1)
+            self._ended(job_id, "cancelled")
+        return self.store.get_job(job_id), True  # type: ignore[return-value]
+
+    async def wait(self, job_id: str, timeout: float) -> dict | None:
+        """The job once it is terminal, or after ``timeout`` seconds, whichever first."""
+        ev = self._waiters.get(job_id)
+        if ev is None:
+            ev = self._waiters[job_id] = asyncio.Event()
+        job = self.store.get_job(job_id)
+        if job is None or job["status"] in TERMINAL or timeout <= 0:
+            return job
+        try:
+            await asyncio.wait_for(ev.wait(), timeout)
+        except TimeoutError:
+            pass
+        return self.store.get_job(job_id)
+
+
+def _parse_ts(text: str) -> float:
+    from datetime import datetime
+
+    return datetime.fromisoformat(text.replace("Z", "+00:00")).timestamp()

@@ -1,0 +1,152 @@
+"""Pydantic models of API.md, shared by the server (responses, OpenAPI) and the SDK (parsing).
+
+Input validation of rigs and params is the pipeline's own (``worker.camera.parse_rig``,
+``worker.pipeline.parse_params``) so the server, the CLI and the workers agree on one rule
+set; the models here describe shapes for the OpenAPI document and give the SDK types.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+JobStage = Literal["queued", "started", "carving", "field", "skeleton", "rigid", "done"]
+JobKind = Literal["full", "carve", "skeleton"]
+TERMINAL = ("succeeded", "failed", "cancelled")
+Vec3 = list[float]
+
+
+class _Open(BaseModel):
+    """Tolerant of fields a newer server adds (extend, don't break)."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+class ErrorItem(_Open):
+    loc: list[str | int] = []
+    msg: str
+
+
+class Problem(_Open):
+    """RFC 9457 problem details; every 4xx/5xx body."""
+
+    type: str = "about:blank"
+    title: str
+    status: int
+    detail: str = ""
+    errors: list[ErrorItem] | None = None
+    instance: str | None = None
+
+
+class Camera(_Open):
+    name: str
+    width: int
+    height: int
+    K: list[list[float]] | None = Field(None, description="3x3 intrinsics, pixels")
+    dist: list[float] | None = Field(None, description="OpenCV k1 k2 p1 p2[ k3[ k4 k5 k6]]")
+    R: list[list[float]] | None = Field(None, description="3x3 world->camera rotation")
+    rvec: list[float] | None = Field(None, description="Rodrigues vector standing for R")
+    t: list[float] | None = Field(None, description="translation, rig units")
+    P: list[list[float]] | None = Field(None, description="3x4 projection standing for K, R, t")
+
+
+class Rig(_Open):
+    units: Literal["mm", "cm", "dm", "m"] = "mm"
+    up: Vec3 = [0.0, 0.0, 1.0]
+    cameras: list[Camera]
+
+
+class RigOut(Rig):
+    id: str
+    created_at: str
+
+
+class Subject(_Open):
+    height: float | None = None
+    segment_lengths: dict[str, float] | None = None
+
+
+class Params(_Open):
+    kind: JobKind = "full"
+    resolution: int = Field(128, description="voxels along the longest side of the subject's box")
+    force_order: int = 3
+    subject: Subject | None = None
+    facing_hint: Vec3 | None = None
+
+
+class JobSubmit(BaseModel):
+    """``application/json`` body of ``POST /v1/jobs`` (multipart carries the same fields)."""
+
+    rig_id: str | None = None
+    rig: Rig | None = None
+    silhouettes: dict[str, str] = Field(
+        default_factory=dict, description="camera name -> base64 PNG (8-bit grey or 1-bit)")
+    params: Params | None = None
+    volume: str | None = Field(None, description="skeleton jobs: base64 .npz volume")
+    volume_job_id: str | None = Field(None, description="skeleton jobs: a succeeded carve job")
+
+
+class VolumeSummary(_Open):
+    origin: Vec3
+    voxel_size: float
+    shape: list[int]
+    occupied_voxels: int
+    removed_voxels: int = 0
+
+
+class Confidence(_Open):
+    left_right: float = 0.0
+    joints: dict[str, float] = {}
+
+
+class Result(_Open):
+    joint_names: list[str] = []
+    joints: dict[str, Vec3] = {}
+    bones: list[list[str]] = []
+    curve_skeleton: list[list[Vec3]] = []
+    segments: dict[str, list[Vec3]] = {}
+    confidence: Confidence | None = None
+    volume: VolumeSummary | None = None
+    timings_ms: dict[str, float] = {}
+    warnings: list[str] = []
+
+
+class JobLinks(_Open):
+    self: str
+    result: str
+    volume: str | None = None
+
+
+class Job(_Open):
+    id: str
+    status: JobStatus
+    stage: JobStage
+    progress: float
+    kind: JobKind = "full"
+    created_at: str
+    started_at: str | None = None
+    finished_at: str | None = None
+    error: Problem | None = None
+    result: Result | None = None
+    worker: str | None = Field(None, description="the process that ran the job (host:pid)")
+    attempts: int = 0
+    cancel_requested: bool = False
+    links: JobLinks
+
+    @property
+    def done(self) -> bool:
+        return self.status in TERMINAL
+
+
+class JobList(_Open):
+    jobs: list[Job]
+    next_page_token: str | None = None
+
+
+class Health(_Open):
+    status: str
+    workers: int | None = None
+    executor: str | None = None
+    queue_depth: int | None = None

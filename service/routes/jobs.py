@@ -1,0 +1,244 @@
+"""Jobs: submit a frame (multipart or JSON), follow it, fetch its result or volume, cancel it."""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import json
+from pathlib import PurePath
+from typing import Any
+
+from fastapi import APIRouter, Depends, Header, Query, Request, Response
+from fastapi.responses import FileResponse
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+
+from service.jobs import ProblemError, Submission, b64decode, dumps
+from service.models import Job, JobList, JobStatus, Problem, Result
+from service.routes.common import PROBLEMS, authorize, is_json, manager_of, store_of
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(authorize)],
+                   responses=PROBLEMS)
+
+MAX_PARTS = 80  # cameras (64 at most) + rig, params, volume, ...
+MAX_TEXT_PART = 16 * 1024 * 1024
+
+_SUBMIT_BODY = {"requestBody": {"required": True, "content": {
+    "application/json": {"schema": {"$ref": "#/components/schemas/JobSubmit"}},
+    "multipart/form-data": {"schema": {
+        "type": "object",
+        "properties": {
+            "rig_id": {"type": "string"},
+            "rig": {"type": "string", "description": "rig JSON (text or file part)"},
+            "silhouette": {"type": "array", "items": {"type": "string", "format": "binary"},
+                           "description": "one PNG per camera; filename stem = camera name"},
+            "params": {"type": "string", "description": "params JSON"},
+            "volume": {"type": "string", "format": "binary",
+                       "description": "skeleton jobs: .npz volume"},
+            "volume_job_id": {"type": "string"},
+        }}},
+}}}
+
+
+def job_view(job: dict[str, Any], store: Any) -> dict[str, Any]:
+    jid = job["id"]
+    links = {"self": f"/v1/jobs/{jid}", "result": f"/v1/jobs/{jid}/result"}
+    if job["kind"] == "carve":
+        links["volume"] = f"/v1/jobs/{jid}/volume"
+    result = None
+    if job["status"] == "succeeded":
+        text = store.result_text(jid)
+        result = json.loads(text) if text else None
+    return {
+        "id": jid, "status": job["status"], "stage": job["stage"],
+        "progress": job["progress"], "kind": job["kind"], "created_at": job["created_at"],
+        "started_at": job["started_at"], "finished_at": job["finished_at"],
+        "error": job["error"], "result": result, "worker": job["worker"],
+        "attempts": job["attempts"], "cancel_requested": job["cancel_requested"],
+        "links": links,
+    }
+
+
+def _json_response(body: Any, status: int = 200, headers: dict | None = None) -> Response:
+    return Response(dumps(body), status_code=status, media_type="application/json",
+                    headers=headers)
+
+
+def _load_json(raw: str | bytes, loc: list, sub: Submission) -> Any:
+    try:
+        return json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ProblemError(400, "Malformed JSON", f"{'.'.join(loc)}: {exc}", slug="malformed",
+                           errors=[{"loc": loc, "msg": f"malformed JSON: {exc}"}]) from None
+
+
+async def _parse_multipart(request: Request) -> Submission:
+    sub = Submission()
+    form = await request.form(max_files=MAX_PARTS, max_fields=MAX_PARTS,
+                              max_part_size=MAX_TEXT_PART)
+    try:
+        for key, value in form.multi_items():
+            is_file = isinstance(value, UploadFile)
+            data: bytes | str = await value.read() if is_file else value
+            if key in ("silhouette", "silhouettes"):
+                if not is_file:
+                    sub.errors.append({"loc": ["silhouette"],
+                                       "msg": "must be a file part (filename = camera name)"})
+                    continue
+                name = PurePath(value.filename or "").stem
+                if not name:
+                    sub.errors.append({"loc": ["silhouette"], "msg": "file part has no filename"})
+                elif name in sub.pngs:
+                    sub.errors.append({"loc": ["silhouettes", name],
+                                       "msg": "more than one silhouette for this camera"})
+                else:
+                    sub.pngs[name] = data  # type: ignore[assignment]
+            elif key == "rig":
+                sub.rig = _load_json(data, ["rig"], sub)
+            elif key == "params":
+                sub.params = _load_json(data, ["params"], sub)
+            elif key == "rig_id":
+                sub.rig_id = data.decode() if isinstance(data, bytes) else data
+            elif key == "volume_job_id":
+                sub.volume_job_id = data.decode() if isinstance(data, bytes) else data
+            elif key == "volume":
+                sub.volume = data if isinstance(data, bytes) else data.encode("latin-1")
+            else:
+                sub.errors.append({"loc": [key], "msg": "unknown form field"})
+    finally:
+        await form.close()
+    return sub
+
+
+def _parse_json(raw: bytes) -> Submission:
+    sub = Submission()
+    body = _load_json(raw, ["body"], sub)
+    if not isinstance(body, dict):
+        raise ProblemError(422, "Invalid input", "the body must be a JSON object",
+                           slug="invalid-input", errors=[{"loc": ["body"], "msg": "must be an object"}])
+    sub.rig, sub.params = body.get("rig"), body.get("params")
+    for key in ("rig_id", "volume_job_id"):
+        if body.get(key) is not None:
+            if not isinstance(body[key], str):
+                sub.errors.append({"loc": [key], "msg": "must be a string"})
+            else:
+                setattr(sub, key, body[key])
+    sils = body.get("silhouettes") or {}
+    if not isinstance(sils, dict):
+        sub.errors.append({"loc": ["silhouettes"], "msg": "must map camera name -> base64 PNG"})
+        sils = {}
+    for name, text in sils.items():
+        data = b64decode(text, ["silhouettes", name], sub.errors)
+        if data is not None:
+            sub.pngs[name] = data
+    if body.get("volume") is not None:
+        sub.volume = b64decode(body["volume"], ["volume"], sub.errors)
+    return sub
+
+
+@router.post("", status_code=202, response_model=Job, openapi_extra=_SUBMIT_BODY,
+             responses={422: {"model": Problem, "description": "invalid input"},
+                        429: {"model": Problem, "description": "queue full (Retry-After)"},
+                        409: {"model": Problem, "description": "the carve job is not done"}})
+async def submit_job(request: Request,
+                     idempotency_key: str | None = Header(None, alias="Idempotency-Key",
+                                                          max_length=255)):
+    """Queue one frame.  ``params.kind``: ``full`` (default), ``carve`` or ``skeleton``."""
+    mt = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if mt == "multipart/form-data":
+        sub = await _parse_multipart(request)
+    elif is_json(request):
+        sub = _parse_json(await request.body())
+    else:
+        raise ProblemError(415, "Unsupported media type",
+                           "send multipart/form-data or application/json",
+                           slug="unsupported-media-type")
+    sub.idempotency_key = idempotency_key
+    manager = manager_of(request)
+    job, replayed = await run_in_threadpool(manager.submit, sub)
+    headers = {"Location": f"/v1/jobs/{job['id']}", "Retry-After": str(manager.retry_after())}
+    if replayed:
+        headers["Idempotent-Replayed"] = "true"
+    return _json_response(job_view(job, store_of(request)), 202, headers)
+
+
+@router.get("", response_model=JobList)
+async def list_jobs(request: Request, status: JobStatus | None = None,
+                    limit: int = Query(20, ge=1, le=100), page_token: str | None = None):
+    """Jobs, newest first; follow ``next_page_token`` for more."""
+    before = None
+    if page_token:
+        try:
+            before = int(base64.urlsafe_b64decode(page_token.encode()).decode())
+        except (ValueError, binascii.Error, UnicodeDecodeError):
+            raise ProblemError(400, "Bad page token", "page_token is not one this server gave",
+                               slug="malformed",
+                               errors=[{"loc": ["query", "page_token"], "msg": "invalid"}]) from None
+    store = store_of(request)
+    rows = await run_in_threadpool(store.list_jobs, status, limit + 1, before)
+    token = None
+    if len(rows) > limit:
+        rows = rows[:limit]
+        token = base64.urlsafe_b64encode(str(rows[-1]["seq"]).encode()).decode()
+    return _json_response({"jobs": [job_view(r, store) for r in rows], "next_page_token": token})
+
+
+def _get(request: Request, job_id: str) -> dict:
+    job = store_of(request).get_job(job_id)
+    if job is None:
+        raise ProblemError(404, "Not found", f"no job {job_id}", slug="not-found")
+    return job
+
+
+@router.get("/{job_id}", response_model=Job)
+async def get_job(request: Request, job_id: str,
+                  wait: float | None = Query(None, ge=0,
+                                             description="hold up to this many seconds (max 30) "
+                                                         "until the job is done")):
+    job = _get(request, job_id)
+    manager = manager_of(request)
+    if wait:
+        job = await manager.wait(job_id, min(wait, request.app.state.settings.max_wait_s)) or job
+    headers = None
+    if job["status"] in ("queued", "running"):
+        headers = {"Retry-After": str(manager.retry_after())}
+    return _json_response(job_view(job, store_of(request)), 200, headers)
+
+
+@router.get("/{job_id}/result", response_model=Result,
+            responses={409: {"model": Problem, "description": "the job has not succeeded"}})
+async def get_result(request: Request, job_id: str):
+    job = _get(request, job_id)
+    if job["status"] != "succeeded":
+        headers = None
+        if job["status"] in ("queued", "running"):
+            headers = {"Retry-After": str(manager_of(request).retry_after())}
+        raise ProblemError(409, "Result not available", f"job {job_id} is {job['status']}",
+                           slug="not-ready", headers=headers, job_status=job["status"],
+                           job_error=job["error"])
+    return Response(store_of(request).result_text(job_id) or "{}", media_type="application/json")
+
+
+@router.get("/{job_id}/volume", response_class=FileResponse,
+            responses={200: {"content": {"application/octet-stream": {}},
+                             "description": ".npz: occupancy bool [nz,ny,nx], origin, voxel_size"},
+                       409: {"model": Problem, "description": "no volume (yet)"}})
+async def get_volume(request: Request, job_id: str):
+    """A carve job's volume as ``.npz`` (as ``hullskel run --volume`` writes)."""
+    job = _get(request, job_id)
+    if job["status"] != "succeeded" or not job["has_volume"]:
+        raise ProblemError(409, "Volume not available",
+                           f"job {job_id} is {job['status']} ({job['kind']} job)"
+                           + ("" if job["kind"] == "carve" else "; only carve jobs keep a volume"),
+                           slug="not-ready")
+    return FileResponse(store_of(request).volume_path(job_id), media_type="application/octet-stream",
+                        filename=f"{job_id}.npz")
+
+
+@router.delete("/{job_id}", response_model=Job,
+               responses={202: {"model": Job, "description": "cancel requested, job running"},
+                          409: {"model": Problem, "description": "already finished"}})
+async def cancel_job(request: Request, job_id: str):
+    """Cancel a queued job (200) or a running one (202: it stops at its next stage)."""
+    job, done = await run_in_threadpool(manager_of(request).cancel, job_id)
+    return _json_response(job_view(job, store_of(request)), 200 if done else 202)

@@ -1,0 +1,151 @@
+"""The rigid stage end to end: pinned frames (loose accuracy bounds) and robustness."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from worker.rigid import JOINT_NAMES, RigidError, rigid_skeleton
+from worker.synthetic import make_capture, posed_body, voxelize_body
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench.accuracy import left_right_ok, mpjpe, thinning_polylines  # noqa: E402
+
+
+@dataclass
+class _Hull:
+    occupancy: np.ndarray
+    origin: np.ndarray
+    voxel_size: float
+    removed_voxels: int = 0
+
+
+CHAINS = [("head", "neck", "torso"), ("torso", "left_hip", "left_knee", "left_ankle"),
+          ("torso", "right_hip", "right_knee", "right_ankle"),
+          ("neck", "left_shoulder", "left_elbow", "left_wrist"),
+          ("neck", "right_shoulder", "right_elbow", "right_wrist")]
+
+
+def bone_polylines(joints, step=10.0):
+    """An ideal curve skeleton: the bones themselves, as world polylines."""
+    out = []
+    for ch in CHAINS:
+        for a, b in zip(ch[:-1], ch[1:], strict=True):
+            n = max(int(np.linalg.norm(joints[b] - joints[a]) / step), 1)
+            out.append(joints[a] + np.linspace(0, 1, n + 1)[:, None] * (joints[b] - joints[a]))
+    return out
+
+
+def _check(r):
+    assert set(r.joints) == set(JOINT_NAMES)
+    for v in r.joints.values():
+        assert v.shape == (3,) and np.all(np.isfinite(v))
+    assert 0.0 <= r.confidence["left_right"] <= 1.0
+    assert set(r.confidence["joints"]) == set(JOINT_NAMES)
+    assert set(r.segments) == {"spine", "left_leg", "right_leg", "left_arm", "right_arm"}
+
+
+@pytest.mark.parametrize("pose", ["a_pose", "t_pose", "walk"])
+def test_ideal_skeleton_recovers_the_joints(pose):
+    body = posed_body(pose)
+    occ, origin = voxelize_body(body, 20.0)
+    hull = _Hull(occ, origin, 20.0)
+    lengths = body.subject.segment_lengths()
+    r = rigid_skeleton(bone_polylines(body.joints), hull, np.array([0, 0, 1.0]),
+                       {"subject": {"segment_lengths": lengths}})
+    _check(r)
+    e = mpjpe(r.joints, body.joints)
+    assert np.mean(list(e.values())) < 60.0
+    assert left_right_ok(r.joints, body.joints)
+
+
+def test_any_up_vector_and_units():
+    """A Y-up rig in metres gives the same joints, rotated and scaled."""
+    body = posed_body("a_pose")
+    occ, origin = voxelize_body(body, 20.0)
+    base = rigid_skeleton(bone_polylines(body.joints), _Hull(occ, origin, 20.0), [0, 0, 1.0])
+    # world' = R world / 1000 with R: z -> y (Y up), x -> x
+    R = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+    occ_r = np.transpose(occ, (1, 0, 2))[::-1]  # [z,y,x] -> [y',...]: build explicitly below
+    # Rebuild the rotated grid exactly: new index (z', y', x') = (-y, z, x).
+    occ_r = np.ascontiguousarray(np.transpose(occ, (1, 0, 2))[::-1, :, :])
+    ny = occ.shape[1]
+    origin_r = (R @ (origin + np.array([0, (ny - 1) * 20.0, 0]))) / 1000.0
+    polys = [(R @ p.T).T / 1000.0 for p in bone_polylines(body.joints)]
+    r = rigid_skeleton(polys, _Hull(occ_r, origin_r, 0.02), [0, 1.0, 0])
+    _check(r)
+    for n in JOINT_NAMES:
+        assert np.linalg.norm(r.joints[n] * 1000.0 - R @ base.joints[n]) < 25.0, n
+
+
+@pytest.fixture(scope="module")
+def a_pose_96():
+    cap = make_capture("a_pose", 7, None, seed=1)
+    from worker.carve import carve_hull
+
+    return cap, carve_hull(cap.rig, cap.silhouettes, 96)
+
+
+def test_pinned_a_pose_7_cameras_curve_skeleton(a_pose_96):
+    from worker.streamlines import curve_skeleton
+
+    cap, hull = a_pose_96
+    sk = curve_skeleton(hull.occupancy, hull.origin, hull.voxel_size)
+    r = rigid_skeleton(sk.polylines, hull, cap.rig.up, {})
+    _check(r)
+    e = mpjpe(r.joints, cap.joints)
+    assert np.mean(list(e.values())) < 80.0
+    assert left_right_ok(r.joints, cap.joints)
+
+
+def test_pinned_t_pose_7_cameras_thinning():
+    from worker.carve import carve_hull
+
+    cap = make_capture("t_pose", 7, None, seed=1)
+    hull = carve_hull(cap.rig, cap.silhouettes, 96)
+    pl = thinning_polylines(hull.occupancy, hull.origin, hull.voxel_size)
+    r = rigid_skeleton(pl, hull, cap.rig.up, {})
+    _check(r)
+    assert np.mean(list(mpjpe(r.joints, cap.joints).values())) < 90.0
+
+
+def test_missing_arm_still_gives_15_joints():
+    body = posed_body("a_pose")
+    occ, origin = voxelize_body(body, 20.0)
+    polys = [p for p, ch in zip(bone_polylines(body.joints),
+                                [c for c in CHAINS for _ in c[1:]], strict=True)
+             if "left_wrist" not in ch]
+    r = rigid_skeleton(polys, _Hull(occ, origin, 20.0), [0, 0, 1.0])
+    _check(r)
+    assert any("arm" in w for w in r.warnings)
+
+
+def test_failures_name_the_step():
+    occ = np.zeros((10, 10, 10), bool)
+    with pytest.raises(RigidError) as ei:
+        rigid_skeleton([np.zeros((3, 3))], _Hull(occ, np.zeros(3), 1.0), [0, 0, 1.0])
+    assert ei.value.step == "torso"
+    occ[2:8, 2:8, 2:8] = True
+    with pytest.raises(RigidError):
+        rigid_skeleton([], _Hull(occ, np.zeros(3), 1.0), [0, 0, 1.0])
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_junk_skeletons_never_crash(seed):
+    rng = np.random.default_rng(seed)
+    occ = rng.random((30, 20, 20)) < 0.5
+    polys = [np.cumsum(rng.normal(0, 1.5, (rng.integers(1, 40), 3)), axis=0) + [10, 10, 15]
+             for _ in range(rng.integers(1, 12))]
+    if seed == 3:
+        polys.append(np.full((4, 3), np.nan))
+    try:
+        r = rigid_skeleton(polys, _Hull(occ, np.zeros(3), 1.0), [0, 0, 1.0],
+                           {"facing_hint": [0, 1, 0]})
+    except RigidError as exc:
+        assert exc.step in ("torso", "linking")
+    else:
+        _check(r)

@@ -1,0 +1,148 @@
+"""Numba kernels of the repulsive force field (private; see :mod:`worker.field`)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def direct_field_sum(points: np.ndarray, charges: np.ndarray, force_order: int) -> np.ndarray:
+    """Raw field ``sum_i (P - C_i) / |P - C_i|^(n+1)`` at every point (eq. 2), direct sum.
+
+    Parameters
+    ----------
+    points : (M, 3) float64
+        Field points, voxel units, ``(x, y, z)``.
+    charges : (C, 3) float64
+        Unit charges, voxel units, ``(x, y, z)``; a charge on a point is skipped.
+    force_order : int
+        ``n``; the magnitude of one charge's force is ``1 / R^n``.
+
+    Returns
+    -------
+    (M, 3) float64 raw (not normalised) field, ``(fx, fy, fz)``.
+    """
+    m = points.shape[0]
+    c = charges.shape[0]
+    out = np.zeros((m, 3))
+    half = 0.5 * (force_order + 1)
+    odd = force_order % 2 == 1
+    k = (force_order + 1) // 2
+    for i in prange(m):
+        px = points[i, 0]
+        py = points[i, 1]
+        pz = points[i, 2]
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        for j in range(c):
+            dx = px - charges[j, 0]
+            dy = py - charges[j, 1]
+            dz = pz - charges[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 == 0.0:
+                continue
+            if odd:
+                # |d|^(n+1) = r2^k for odd n: no sqrt or pow in the inner loop
+                q = r2
+                for _ in range(k - 1):
+                    q *= r2
+                w = 1.0 / q
+            else:
+                w = r2**-half
+            sx += dx * w
+            sy += dy * w
+            sz += dz * w
+        out[i, 0] = sx
+        out[i, 1] = sy
+        out[i, 2] = sz
+    return out
+
+
+@njit(cache=True, parallel=True)
+def scatter_unit(
+    shape_z: int, shape_y: int, shape_x: int, idx: np.ndarray, raw: np.ndarray
+) -> np.ndarray:
+    """Unit vectors of ``raw`` (M, 3) placed at voxel ``idx`` (M, 3) ``(iz, iy, ix)``.
+
+    Returns a ``(nz, ny, nx, 3)`` float32 field, zero elsewhere and where ``raw`` is 0.
+    """
+    out = np.zeros((shape_z, shape_y, shape_x, 3), dtype=np.float32)
+    for i in prange(idx.shape[0]):
+        fx = raw[i, 0]
+        fy = raw[i, 1]
+        fz = raw[i, 2]
+        norm = np.sqrt(fx * fx + fy * fy + fz * fz)
+        if norm > 0.0:
+            out[idx[i, 0], idx[i, 1], idx[i, 2], 0] = fx / norm
+            out[idx[i, 0], idx[i, 1], idx[i, 2], 1] = fy / norm
+            out[idx[i, 0], idx[i, 1], idx[i, 2], 2] = fz / norm
+    return out
+
+
+@njit(cache=True, parallel=True)
+def normalise_masked(fx: np.ndarray, fy: np.ndarray, fz: np.ndarray, inside: np.ndarray):
+    """Stack three raw component grids into unit vectors ``(nz, ny, nx, 3)`` float32.
+
+    Voxels outside ``inside`` (bool, same shape) and zero vectors get 0.
+    """
+    nz, ny, nx = inside.shape
+    out = np.zeros((nz, ny, nx, 3), dtype=np.float32)
+    for z in prange(nz):
+        for y in range(ny):
+            for x in range(nx):
+                if not inside[z, y, x]:
+                    continue
+                a = np.float64(fx[z, y, x])
+                b = np.float64(fy[z, y, x])
+                c = np.float64(fz[z, y, x])
+                norm = np.sqrt(a * a + b * b + c * c)
+                if norm > 0.0:
+                    out[z, y, x, 0] = a / norm
+                    out[z, y, x, 1] = b / norm
+                    out[z, y, x, 2] = c / norm
+    return out
+
+
+@njit(cache=True, parallel=True)
+def unit_divergence(vectors: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Divergence of the unit field by central differences, per voxel (eq. 3).
+
+    Defined where all six 6-neighbours are inside; 0 elsewhere (such voxels touch the
+    charge layer and are never seeds).
+
+    Parameters
+    ----------
+    vectors : (nz, ny, nx, 3) float32 unit field ``(fx, fy, fz)``.
+    inside : (nz, ny, nx) bool.
+
+    Returns
+    -------
+    (nz, ny, nx) float32, per voxel.
+    """
+    nz, ny, nx = inside.shape
+    out = np.zeros((nz, ny, nx), dtype=np.float32)
+    for z in prange(1, nz - 1):
+        for y in range(1, ny - 1):
+            for x in range(1, nx - 1):
+                if not (
+                    inside[z, y, x]
+                    and inside[z, y, x - 1]
+                    and inside[z, y, x + 1]
+                    and inside[z, y - 1, x]
+                    and inside[z, y + 1, x]
+                    and inside[z - 1, y, x]
+                    and inside[z + 1, y, x]
+                ):
+                    continue
+                d = (
+                    vectors[z, y, x + 1, 0]
+                    - vectors[z, y, x - 1, 0]
+                    + vectors[z, y + 1, x, 1]
+                    - vectors[z, y - 1, x, 1]
+                    + vectors[z + 1, y, x, 2]
+                    - vectors[z - 1, y, x, 2]
+                )
+                out[z, y, x] = 0.5 * d
+    return out

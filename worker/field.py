@@ -1,0 +1,251 @@
+"""Repulsive force field of a voxel volume (ALGORITHM.md section 2, eqs. 1-3).
+
+Charges sit on the boundary of the object grown by one voxel layer (as pfSkel does):
+the charges are the voxels outside the object with an object 6-neighbour, and the field
+is computed at every object voxel.  Growing keeps an interior in limbs only one or two
+voxels thick (wrists and ankles at resolution 128), which would otherwise be all charges
+and have no field, and it keeps the field finite at every object voxel.
+
+The field ``F(P) = sum_i (P - C_i) / |P - C_i|^(n+1)`` is a convolution of the charge
+indicator with ``k(d) = d / |d|^(n+1)``, so two exact forms exist and one is picked by
+size: a zero-padded (linear, not circular) FFT convolution and a parallel direct sum.
+Vectors are normalised to unit length after summing (magnitudes span orders of magnitude).
+
+The divergence that picks level-2 seeds is that of the *unit* field, by central
+differences: the raw field's divergence is exact as a convolution (``(3 - m)/|r|^m``)
+but it is a charge-density-like quantity that is most negative next to the surface,
+while the sinks that mark the skeleton are where the *directions* converge, which only
+the unit field shows (pfSkel's seed rule is also on the unit field).
+
+Array conventions: grids ``[z, y, x]``; vectors ``(..., 3)`` hold ``(fx, fy, fz)`` in
+voxel axes ``(x, y, z)``; voxel-space points are ``(x, y, z)`` with voxel
+``[iz, iy, ix]`` centred at ``(ix, iy, iz)``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import scipy.fft as sfft
+
+from worker._field_kernels import (
+    direct_field_sum,
+    normalise_masked,
+    scatter_unit,
+    unit_divergence,
+)
+
+#: Cost model of :func:`choose_method`, measured on the 2-core dev box with
+#: bench/skeleton.py: the direct sum costs about this many seconds per (object voxel,
+#: charge) pair ...
+DIRECT_S_PER_PAIR = 0.45e-9
+#: ... and the FFT about this many per ``P log2 P`` of its padded size ``P``.
+FFT_S_PER_PLOGP = 0.8e-9
+
+_WORKERS = max(1, min(2, os.cpu_count() or 1))
+
+
+@dataclass(frozen=True)
+class Field:
+    """Unit repulsive force field on a voxel grid.
+
+    Attributes
+    ----------
+    vectors : (nz, ny, nx, 3) float32
+        Unit field ``(fx, fy, fz)`` at object voxels; 0 outside the object and where
+        the field vanishes exactly.
+    divergence : (nz, ny, nx) float32
+        Divergence of the unit field (per voxel) at voxels whose six neighbours are all
+        inside; 0 elsewhere.
+    inside : (nz, ny, nx) bool
+        Where the field is defined (the object).
+    charges : (C, 3) int64
+        Charge voxels ``(ix, iy, iz)``; may be -1 or ``n`` (one layer outside the grid).
+    force_order : int
+        ``n`` of eq. 1.
+    method : str
+        ``"fft"`` or ``"direct"``: which exact form computed it.
+    """
+
+    vectors: np.ndarray
+    divergence: np.ndarray
+    inside: np.ndarray
+    charges: np.ndarray
+    force_order: int
+    method: str
+
+
+def charge_layer(occupancy: np.ndarray) -> np.ndarray:
+    """Charge voxels: outside the object, with an object 6-neighbour (the grown layer).
+
+    Parameters
+    ----------
+    occupancy : (nz, ny, nx) bool
+
+    Returns
+    -------
+    (nz + 2, ny + 2, nx + 2) bool
+        Charge indicator on the grid padded by one voxel on every side (voxel
+        ``[iz, iy, ix]`` of ``occupancy`` is ``[iz + 1, iy + 1, ix + 1]`` here).
+    """
+    p = np.pad(np.asarray(occupancy, dtype=bool), 1)
+    grown = p.copy()
+    grown[1:] |= p[:-1]
+    grown[:-1] |= p[1:]
+    grown[:, 1:] |= p[:, :-1]
+    grown[:, :-1] |= p[:, 1:]
+    grown[:, :, 1:] |= p[:, :, :-1]
+    grown[:, :, :-1] |= p[:, :, 1:]
+    return grown & ~p
+
+
+def fft_shape(shape: tuple[int, int, int]) -> tuple[int, int, int]:
+    """Padded FFT size for an object grid ``(nz, ny, nx)``: linear convolution.
+
+    Outputs at padded indices ``1..n`` read charges at ``0..n+1``, so offsets span
+    ``[-n, n]`` and a period of ``2n + 1`` keeps them from wrapping onto each other.
+    """
+    return tuple(sfft.next_fast_len(2 * int(s) + 1, real=True) for s in shape)
+
+
+@lru_cache(maxsize=4)
+def _kernel_spectra(
+    shape: tuple[int, int, int], padded: tuple[int, int, int], force_order: int, dtype: str
+) -> np.ndarray:
+    """Spectra of ``k(d) = d / |d|^(n+1)``, one per component, cached per box size.
+
+    Returns ``(3, Lz, Ly, Lx // 2 + 1)`` complex array (the spectra are purely
+    imaginary since each component is odd along its own axis).
+    """
+    axes = []
+    for n, length in zip(shape, padded, strict=True):
+        i = np.arange(length)
+        d = np.where(i <= length // 2, i, i - length).astype(np.float64)
+        d[np.abs(d) > n] = np.nan  # never read by the kept outputs: zero, keeps k odd
+        axes.append(d)
+    dz, dy, dx = np.meshgrid(*axes, indexing="ij", sparse=True)
+    r2 = dx * dx + dy * dy + dz * dz
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = r2 ** (-0.5 * (force_order + 1))
+    w[~np.isfinite(w)] = 0.0  # the charge's own voxel and the unused wrap band
+    ctype = np.complex64 if dtype == "float32" else np.complex128
+    out = np.empty((3, padded[0], padded[1], padded[2] // 2 + 1), dtype=ctype)
+    for c, d in enumerate((dx, dy, dz)):
+        k = np.nan_to_num(d) * w
+        out[c] = 1j * sfft.rfftn(k, workers=_WORKERS).imag
+    out.setflags(write=False)
+    return out
+
+
+def _forward(q: np.ndarray, padded: tuple[int, int, int]) -> np.ndarray:
+    """Zero-padded rfft of ``q`` one axis at a time (pruned: zero rows are not transformed)."""
+    a = sfft.rfft(q, n=padded[2], axis=2, workers=_WORKERS)
+    a = sfft.fft(a, n=padded[1], axis=1, overwrite_x=True, workers=_WORKERS)
+    return sfft.fft(a, n=padded[0], axis=0, overwrite_x=True, workers=_WORKERS)
+
+
+def _inverse_kept(g: np.ndarray, shape: tuple[int, int, int], padded) -> np.ndarray:
+    """Inverse of :func:`_forward` keeping only padded indices ``1..n`` on each axis."""
+    nz, ny, nx = shape
+    g = sfft.ifft(g, axis=0, overwrite_x=True, workers=_WORKERS)[1 : nz + 1]
+    g = sfft.ifft(g, axis=1, overwrite_x=True, workers=_WORKERS)[:, 1 : ny + 1]
+    return sfft.irfft(g, n=padded[2], axis=2, workers=_WORKERS)[:, :, 1 : nx + 1]
+
+
+def fft_raw_field(
+    occupancy: np.ndarray, force_order: int = 3, dtype: str = "float32"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Raw field components ``(fx, fy, fz)`` on the whole grid by FFT convolution.
+
+    Parameters
+    ----------
+    occupancy : (nz, ny, nx) bool
+    force_order : int
+    dtype : {"float32", "float64"}
+        Working precision of the transforms.
+
+    Returns
+    -------
+    fx, fy, fz : (nz, ny, nx) arrays of ``dtype``, not normalised.
+    """
+    shape = tuple(int(s) for s in occupancy.shape)
+    padded = fft_shape(shape)
+    q = charge_layer(occupancy).astype(dtype)
+    spectra = _kernel_spectra(shape, padded, int(force_order), dtype)
+    qhat = _forward(q, padded)
+    return tuple(_inverse_kept(qhat * spectra[c], shape, padded) for c in range(3))
+
+
+def direct_unit_field(occupancy: np.ndarray, force_order: int = 3) -> np.ndarray:
+    """Unit field at object voxels by the parallel direct sum (float64 accumulation).
+
+    Returns ``(nz, ny, nx, 3)`` float32 unit vectors, 0 outside.
+    """
+    occ = np.asarray(occupancy, dtype=bool)
+    idx = np.argwhere(occ)  # (iz, iy, ix), C order: deterministic
+    charges = np.argwhere(charge_layer(occ)) - 1
+    points = idx[:, ::-1].astype(np.float64)
+    raw = direct_field_sum(points, charges[:, ::-1].astype(np.float64), int(force_order))
+    return scatter_unit(occ.shape[0], occ.shape[1], occ.shape[2], idx, raw)
+
+
+def choose_method(occupancy: np.ndarray) -> str:
+    """The exact form predicted to be faster: ``"direct"`` or ``"fft"``.
+
+    The direct sum scales with (object voxels x charges), the FFT with the padded box;
+    a thin or sparse object in a big box favours the direct sum.
+    """
+    occ = np.asarray(occupancy, dtype=bool)
+    pairs = float(occ.sum()) * float(charge_layer(occ).sum())
+    size = float(np.prod(fft_shape(occ.shape)))
+    direct = DIRECT_S_PER_PAIR * pairs
+    fft = FFT_S_PER_PLOGP * size * np.log2(max(size, 2.0))
+    return "direct" if direct < fft else "fft"
+
+
+def repulsive_field(
+    occupancy: np.ndarray, force_order: int = 3, method: str = "auto", dtype: str = "float32"
+) -> Field:
+    """Unit repulsive force field and its divergence at every object voxel.
+
+    Parameters
+    ----------
+    occupancy : (nz, ny, nx) bool
+        The object (visual hull), indexed ``[z, y, x]``.
+    force_order : int, default 3
+        ``n`` in ``F = sum (P - C) / |P - C|^(n+1)`` (the paper finds 3 best).
+    method : {"auto", "fft", "direct"}
+        Exact form to use; ``"auto"`` picks by size (:func:`choose_method`).
+    dtype : {"float32", "float64"}
+        FFT working precision (the direct sum always accumulates in float64).
+
+    Returns
+    -------
+    Field
+    """
+    occ = np.ascontiguousarray(occupancy, dtype=bool)
+    if occ.ndim != 3:
+        raise ValueError(f"occupancy must be 3-D, got shape {occ.shape}")
+    if force_order < 1:
+        raise ValueError(f"force_order must be >= 1, got {force_order}")
+    if method == "auto":
+        method = choose_method(occ)
+    if method == "fft":
+        fx, fy, fz = fft_raw_field(occ, force_order, dtype)
+        vectors = normalise_masked(fx, fy, fz, occ)
+    elif method == "direct":
+        vectors = direct_unit_field(occ, force_order)
+    else:
+        raise ValueError(f"method must be 'auto', 'fft' or 'direct', got {method!r}")
+    charges = np.argwhere(charge_layer(occ))[:, ::-1] - 1
+    return Field(
+        vectors=vectors,
+        divergence=unit_divergence(vectors, occ),
+        inside=occ,
+        charges=charges.astype(np.int64),
+        force_order=int(force_order),
+        method=method,
+    )

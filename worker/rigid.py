@@ -1,0 +1,333 @@
+"""The rigid skeleton: 15 joints from a curve skeleton and its volume (paper section 5).
+
+``rigid_skeleton`` runs torso -> linking/segmentation -> joints -> left/right on any
+curve skeleton given as world-space polylines (ours, or a 3-D thinning for the
+benchmark's baseline). A limb that the skeleton does not show (merged into the trunk,
+cut off by a bad silhouette) is filled in from the anatomy with a low confidence and a
+warning, so that every frame the torso and spine can be found for yields all 15 joints;
+otherwise :class:`RigidError` names the step that could not proceed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from worker.joints import (
+    arm_correction,
+    foot_direction,
+    segment_lengths,
+    step_along,
+)
+from worker.segments import (
+    Limb,
+    Segmentation,
+    cut_at_junction,
+    resample_polylines,
+    segment_skeleton,
+    unit,
+)
+from worker.torso import box_density, centre_of_gravity, torso_point
+
+JOINT_NAMES = (
+    "torso", "neck", "head",
+    "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle",
+    "left_shoulder", "left_elbow", "left_wrist",
+    "right_shoulder", "right_elbow", "right_wrist",
+)  # fmt: skip
+
+#: Point spacing of the resampled skeleton, in voxels.
+SPACING_VOXELS = 1.5
+#: Torso joint above the legs' skeleton junction, along the spine, in statures.
+TORSO_ABOVE_JUNCTION = 0.045
+#: Hip-joint midpoint below the torso joint, in statures (API.md's torso definition).
+HIP_BELOW_TORSO = 0.06
+
+
+class RigidError(Exception):
+    """The rigid stage could not proceed: ``step`` (torso, linking, ...) and ``detail``."""
+
+    def __init__(self, step: str, detail: str):
+        self.step = step
+        self.detail = detail
+        super().__init__(f"{step}: {detail}")
+
+
+@dataclass
+class Rigid:
+    """15 joints (world), the five segments, confidences and warnings."""
+
+    joints: dict[str, np.ndarray]
+    segments: dict[str, np.ndarray]
+    confidence: dict[str, Any]
+    warnings: list[str] = field(default_factory=list)
+    height: float = 0.0
+
+
+def _subject(params: Any) -> tuple[float | None, dict[str, float] | None, np.ndarray | None]:
+    """(height, segment_lengths, facing_hint) from an API.md params dict or a Params object."""
+    if params is None:
+        return None, None, None
+    if isinstance(params, dict):
+        subject = params.get("subject") or {}
+        height = subject.get("height")
+        lengths = subject.get("segment_lengths")
+        hint = params.get("facing_hint")
+    else:
+        height = getattr(params, "height", None)
+        lengths = getattr(params, "segment_lengths", None)
+        hint = getattr(params, "facing_hint", None)
+    height = float(height) if height not in (None, 0) else None
+    if lengths:
+        lengths = {k: float(v) for k, v in lengths.items() if v not in (None, 0)} or None
+    else:
+        lengths = None
+    if hint is not None:
+        hint = np.asarray(hint, dtype=np.float64).reshape(3)
+        hint = unit(hint) if np.all(np.isfinite(hint)) else None
+        if hint is not None and not np.any(hint):
+            hint = None
+    return height, lengths, hint
+
+
+def _hull_height(occupancy: np.ndarray, origin: np.ndarray, voxel: float, up: np.ndarray) -> float:
+    """Extent of the volume along ``up`` (the stature of an upright subject)."""
+    nz, ny, nx = occupancy.shape
+    # Extreme voxels along up are found per z-slab / column without listing all voxels.
+    iz, iy, ix = np.nonzero(occupancy)
+    c = np.column_stack([ix, iy, iz]).astype(np.float64) @ up
+    return float((c.max() - c.min() + 1.0) * voxel)
+
+
+def _straight(a: np.ndarray, direction: np.ndarray, length: float, step: float) -> np.ndarray:
+    m = max(int(math.ceil(length / step)), 2)
+    return a[None] + np.linspace(0.0, length, m + 1)[:, None] * unit(direction)[None]
+
+
+def rigid_skeleton(polylines: list[np.ndarray], hull: Any, up: np.ndarray,
+                   params: Any = None) -> Rigid:
+    """15 joints of the subject from its curve skeleton.
+
+    Parameters
+    ----------
+    polylines : list of (M, 3) float
+        The curve skeleton, world coordinates (rig units).
+    hull : object with ``occupancy`` (nz, ny, nx) bool, ``origin`` (3,) world centre of
+        voxel [0, 0, 0] and ``voxel_size`` (rig units) -- :class:`worker.carve.Hull`.
+    up : (3,) float
+        The rig's up vector (any unit vector).
+    params : dict (API.md params) or ``worker.pipeline.Params`` or None
+        ``subject.height``, ``subject.segment_lengths`` and ``facing_hint`` are used.
+
+    Returns
+    -------
+    Rigid
+        ``joints`` {name: (3,) world} for all 15 names of API.md, ``segments`` {spine,
+        left_leg, right_leg, left_arm, right_arm: (M, 3) world, root first},
+        ``confidence`` {"left_right": float, "joints": {name: float}} in [0, 1].
+
+    Raises
+    ------
+    RigidError
+        When the skeleton or volume is empty or no torso/leg could be linked.
+    """
+    warnings: list[str] = []
+    up = unit(np.asarray(up, dtype=np.float64).reshape(3))
+    if not np.any(up):
+        up = np.array([0.0, 0.0, 1.0])
+    occ = np.asarray(hull.occupancy, dtype=bool)
+    origin = np.asarray(hull.origin, dtype=np.float64)
+    voxel = float(hull.voxel_size)
+    height_given, lengths_given, hint = _subject(params)
+    if not occ.any():
+        raise RigidError("torso", "the volume is empty")
+    cog = centre_of_gravity(occ, origin, voxel)
+    height_hull = _hull_height(occ, origin, voxel, up)
+    height = height_given or height_hull
+    spacing = SPACING_VOXELS * voxel
+    pts = resample_polylines(list(polylines or []), spacing)
+    if len(pts) < 10:
+        raise RigidError("torso", f"the curve skeleton has {len(pts)} points; too few for a body")
+
+    # 5.1 torso
+    dens = box_density(occ, origin, voxel, pts, 0.07 * height)
+    _, torso_idx = torso_point(pts, cog, radius=0.15 * height, density=dens)
+
+    # 5.2 linking and segmentation
+    seg = segment_skeleton(pts, torso_idx, up, height, spacing)
+    warnings.extend(seg.warnings)
+    if not seg.legs:
+        raise RigidError("linking", "no leg could be linked from the lowest skeleton points "
+                                    "to the torso")
+    if height_given is None:
+        height = _skeleton_height(seg, height_hull)
+    lengths = segment_lengths(height, lengths_given)
+    return _joints(seg, occ, origin, voxel, up, height, lengths, hint, spacing, warnings)
+
+
+def _skeleton_height(seg: Segmentation, height_hull: float) -> float:
+    """Stature estimate: the volume's extent along up (upright subjects)."""
+    return height_hull
+
+
+def _joints(seg: Segmentation, occ: np.ndarray, origin: np.ndarray, voxel: float,
+            up: np.ndarray, height: float, L: dict[str, float], hint: np.ndarray | None,
+            spacing: float, warnings: list[str]) -> Rigid:
+    torso = seg.points[seg.torso_index].copy()
+    conf: dict[str, float] = {}
+    conf["torso"] = 0.9
+
+    # Spine: torso -> neck -> head.
+    if seg.spine is not None:
+        spine = seg.spine.path
+        spine_conf = 0.9 - 0.4 * seg.spine.tightness
+    else:
+        spine = _straight(torso, up, 0.42 * height, spacing)
+        spine_conf = 0.1
+    legs: list[Limb] = list(seg.legs)
+    trunk = spine  # every trunk point, for cutting the arms at their junction
+    axis0 = unit(spine[-1] - torso) if np.any(spine[-1] - torso) else up
+
+    # The torso point again, now from the pelvis: the legs' skeletons meet at a
+    # junction below the navel; the torso joint lies TORSO_ABOVE_JUNCTION * H above it
+    # along the spine (a systematic offset of the curve skeleton, measured by the bench).
+    junction = torso
+    j_radius = max(2.5 * spacing, 0.03 * height)
+    leg_start = [0, 0]
+    if len(legs) == 2:
+        ja = _common_prefix(legs[0].path, legs[1].path, j_radius)
+        jb = _common_prefix(legs[1].path, legs[0].path, j_radius)
+        leg_start = [ja, jb]
+        junction = legs[0].path[ja]
+        chain = np.concatenate([legs[0].path[ja::-1], spine[1:]])
+        trunk = np.concatenate([chain, legs[1].path[:jb + 1]])
+        t2, _, ok = step_along(chain, junction, TORSO_ABOVE_JUNCTION * height)
+        if ok:
+            torso = t2
+            spine = np.concatenate([[torso], chain[_nearest(chain, torso) + 1:]])
+    neck, k, ok = step_along(spine, torso, L["torso_neck"])
+    conf["neck"] = spine_conf * (1.0 if ok else 0.4)
+    head, _, ok = step_along(spine, neck, L["neck_head"], k)
+    if not ok:  # the head's skeleton ends near its centre: stay on the spine's line
+        head = neck + unit(spine[-1] - neck) * L["neck_head"] if np.any(spine[-1] - neck) else head
+    conf["head"] = spine_conf * (1.0 if ok else 0.6)
+    axis = unit(neck - torso)
+    if not np.any(axis):
+        axis = axis0
+
+    # Legs: hips beside the pelvis (the skeleton's legs meet medially, the femoral heads
+    # are lateral), then hip -> knee -> ankle along each leg.
+    while len(legs) < 2:
+        warnings.append("a leg was not found on the skeleton; it is placed from the anatomy")
+        legs.append(Limb("leg_fill", _straight(torso, -axis, 0.56 * height, spacing),
+                         np.zeros(0, np.int64), 1.0, False))
+    drop = min(HIP_BELOW_TORSO * height, 0.95 * L["torso_hip"])
+    hip_mid = torso - drop * axis
+    half = math.sqrt(max(L["torso_hip"] ** 2 - drop**2, 0.0))
+    thigh = [step_along(leg.path, junction, 0.12 * height, leg_start[i])[0]
+             for i, leg in enumerate(legs)]
+    lateral = thigh[0] - thigh[1]
+    lateral = unit(lateral - (lateral @ axis) * axis)
+    leg_joints = []
+    for i, leg in enumerate(legs):
+        c = 0.9 - 0.4 * leg.tightness if leg.linked else 0.1
+        hip = hip_mid + (half if i == 0 else -half) * lateral
+        knee, k, ok2 = step_along(leg.path, hip, L["hip_knee"], leg_start[i])
+        ankle, k, ok3 = step_along(leg.path, knee, L["knee_ankle"], k)
+        leg_joints.append({"hip": hip, "knee": knee, "ankle": ankle,
+                           "conf": (c, c * (1 if ok2 else .4), c * (1 if ok3 else .4)),
+                           "path": leg.path})
+
+    # Arms: cut at the junction with the spine, eq. 5, then neck -> shoulder -> elbow -> wrist.
+    arms: list[Limb] = list(seg.arms)
+    while len(arms) < 2:
+        warnings.append("an arm was not found on the skeleton; it is placed from the anatomy")
+        arms.append(Limb("arm_fill", _straight(neck, -axis, 0.35 * height, spacing),
+                         np.zeros(0, np.int64), 1.0, False))
+    arm_joints = []
+    for arm in arms:
+        c = 0.85 - 0.4 * arm.tightness if arm.linked else 0.1
+        if arm.linked:
+            part, _ = cut_at_junction(arm, trunk, j_radius)
+            corrected = arm_correction(part, neck)
+        else:
+            corrected = arm.path
+        sh, k, ok1 = step_along(corrected, neck, L["neck_shoulder"])
+        el, k, ok2 = step_along(corrected, sh, L["shoulder_elbow"], k)
+        wr, k, ok3 = step_along(corrected, el, L["elbow_wrist"], k)
+        arm_joints.append({"shoulder": sh, "elbow": el, "wrist": wr,
+                           "conf": (c * (1 if ok1 else .4), c * (1 if ok2 else .4),
+                                    c * (1 if ok3 else .4)), "path": corrected})
+
+    # Left / right.
+    forward, f_conf = _facing(leg_joints, occ, origin, voxel, axis, height, hint)
+    left = unit(np.cross(axis, forward))
+    lr_conf = f_conf
+    if not np.any(left):
+        left = unit(np.cross(axis, np.array([1.0, 0.0, 0.0]))) if abs(axis[0]) < 0.9 else \
+            unit(np.cross(axis, np.array([0.0, 1.0, 0.0])))
+        lr_conf = 0.0
+    leg_side = [float(np.mean([j["hip"], j["knee"], j["ankle"]], axis=0) @ left - torso @ left)
+                for j in leg_joints]
+    if leg_side[1] > leg_side[0]:
+        leg_joints = leg_joints[::-1]
+    arm_side = [float(np.mean([j["shoulder"], j["elbow"]], axis=0) @ left - neck @ left)
+                for j in arm_joints]
+    if arm_side[1] > arm_side[0]:
+        arm_joints = arm_joints[::-1]
+    sep = min(abs(leg_side[0] - leg_side[1]), abs(arm_side[0] - arm_side[1])) / (0.08 * height)
+    lr_conf = float(np.clip(lr_conf * math.tanh(sep), 0.0, 1.0))
+
+    joints = {"torso": torso, "neck": neck, "head": head}
+    segments: dict[str, np.ndarray] = {"spine": spine}
+    for side, lj, aj in (("left", leg_joints[0], arm_joints[0]),
+                         ("right", leg_joints[1], arm_joints[1])):
+        for name, cv in zip(("hip", "knee", "ankle"), lj["conf"], strict=True):
+            joints[f"{side}_{name}"] = lj[name]
+            conf[f"{side}_{name}"] = cv * (0.5 + 0.5 * lr_conf)
+        for name, cv in zip(("shoulder", "elbow", "wrist"), aj["conf"], strict=True):
+            joints[f"{side}_{name}"] = aj[name]
+            conf[f"{side}_{name}"] = cv * (0.5 + 0.5 * lr_conf)
+        segments[f"{side}_leg"] = lj["path"]
+        segments[f"{side}_arm"] = aj["path"]
+    joints = {n: np.asarray(joints[n], dtype=np.float64) for n in JOINT_NAMES}
+    confidence = {"left_right": round(lr_conf, 4),
+                  "joints": {n: round(float(np.clip(conf[n], 0, 1)), 4) for n in JOINT_NAMES}}
+    return Rigid(joints, segments, confidence, warnings, height)
+
+
+def _common_prefix(a: np.ndarray, b: np.ndarray, radius: float) -> int:
+    """Index of the last point of path ``a``'s initial run that stays near path ``b``."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(b).query(a, k=1)
+    off = np.flatnonzero(d >= radius)
+    return int(max(off[0] - 1, 0)) if len(off) else len(a) - 1
+
+
+def _nearest(path: np.ndarray, p: np.ndarray) -> int:
+    return int(np.argmin(np.linalg.norm(path - p, axis=1)))
+
+
+def _facing(leg_joints: list[dict], occ: np.ndarray, origin: np.ndarray, voxel: float,
+            axis: np.ndarray, height: float, hint: np.ndarray | None) -> tuple[np.ndarray, float]:
+    """Forward direction (unit, perpendicular to ``axis``) and how sure we are of it."""
+    cues = []
+    for lj in leg_joints:
+        f = foot_direction(occ, origin, voxel, lj["ankle"], lj["knee"], 0.13 * height)
+        f = f - (f @ axis) * axis
+        cues.append(f)
+    total = cues[0] + cues[1]
+    mag = float(np.linalg.norm(total)) / (0.03 * height)
+    agree = float(unit(cues[0]) @ unit(cues[1])) if all(np.any(c) for c in cues) else 0.0
+    feet_conf = math.tanh(mag) * (0.5 + 0.5 * max(agree, 0.0))
+    fwd = unit(total)
+    if hint is not None:
+        h = hint - (hint @ axis) * axis
+        if np.any(np.abs(h) > 1e-9):
+            fwd = unit(2.0 * unit(h) + feet_conf * fwd)
+            return fwd, max(0.9, feet_conf)
+    return fwd, feet_conf

@@ -1,0 +1,85 @@
+"""The torso point (paper section 5.1).
+
+The centre of gravity of the volume is near the navel of an upright body but leaves
+the body when the subject stoops or kicks. The paper's remedy, followed here: take the
+curve-skeleton points in a neighbourhood of the centre of gravity, drop the farthest of
+them, and recompute their centroid; the result is snapped onto the skeleton, because the
+torso joint lies on the spine. The snap only considers the thickest skeleton points of
+the neighbourhood (local volume density, :func:`box_density`): arms hanging beside the
+hips and the tops of the thighs are near the centre of gravity too, but the trunk is the
+thickest part of a body.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def centre_of_gravity(occupancy: np.ndarray, origin: np.ndarray, voxel_size: float) -> np.ndarray:
+    """Mean world position ``(3,)`` of the occupied voxel centres (eq. of section 5.1)."""
+    iz, iy, ix = np.nonzero(occupancy)
+    if len(ix) == 0:
+        raise ValueError("empty volume")
+    idx_mean = np.array([ix.mean(), iy.mean(), iz.mean()], dtype=np.float64)
+    return np.asarray(origin, dtype=np.float64) + float(voxel_size) * idx_mean
+
+
+def box_density(occupancy: np.ndarray, origin: np.ndarray, voxel_size: float,
+                points: np.ndarray, half: float) -> np.ndarray:
+    """Occupied share ``(N,)`` of the cube of half-side ``half`` (world) around each point.
+
+    One summed-area table of the volume answers every cube in O(1).
+    """
+    occ = np.asarray(occupancy, dtype=bool)
+    sat = np.zeros(tuple(s + 1 for s in occ.shape), dtype=np.int32)
+    sat[1:, 1:, 1:] = occ.cumsum(0, dtype=np.int32).cumsum(1).cumsum(2)
+    ijk = np.rint((np.asarray(points) - origin) / voxel_size).astype(np.int64)[:, ::-1]  # z y x
+    h = max(int(round(half / voxel_size)), 1)
+    shape = np.array(occ.shape)
+    lo = np.clip(ijk - h, 0, shape)
+    hi = np.clip(ijk + h + 1, 0, shape)
+    z0, y0, x0 = lo.T
+    z1, y1, x1 = hi.T
+    total = (sat[z1, y1, x1] - sat[z0, y1, x1] - sat[z1, y0, x1] - sat[z1, y1, x0]
+             + sat[z0, y0, x1] + sat[z0, y1, x0] + sat[z1, y0, x0] - sat[z0, y0, x0])
+    return total / float((2 * h + 1) ** 3)
+
+
+def torso_point(
+    points: np.ndarray,
+    cog: np.ndarray,
+    radius: float,
+    keep: float = 0.6,
+    rounds: int = 2,
+    density: np.ndarray | None = None,
+) -> tuple[np.ndarray, int]:
+    """Refined torso point near ``cog`` among skeleton ``points`` (N, 3), world units.
+
+    ``radius`` is the neighbourhood radius (a fraction of the subject's height); when no
+    point lies that close (the centre of gravity has left the body) the nearest points are
+    used instead. Each round keeps the ``keep`` share of points closest to the current
+    centre and recomputes their centroid. Returns the centroid snapped to the nearest
+    skeleton point and that point's index; with ``density`` (N,) (see
+    :func:`box_density`) only points of the neighbourhood at least 85 % as dense as its
+    densest point are snapped to.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    d = np.linalg.norm(pts - cog, axis=1)
+    sel = np.flatnonzero(d < radius)
+    min_count = max(8, int(0.02 * len(pts)))
+    if len(sel) < min_count:
+        sel = np.argsort(d, kind="stable")[: min(len(pts), min_count)]
+    centre = pts[sel].mean(axis=0)
+    for _ in range(rounds):
+        ds = np.linalg.norm(pts[sel] - centre, axis=1)
+        n_keep = max(1, int(np.ceil(keep * len(sel))))
+        sel = sel[np.argsort(ds, kind="stable")[:n_keep]]
+        centre = pts[sel].mean(axis=0)
+    near = np.flatnonzero(np.linalg.norm(pts - cog, axis=1) < max(radius, d[sel].max()))
+    if density is not None and len(near):
+        dens = np.asarray(density)[near]
+        near = near[dens >= 0.85 * dens.max()]
+    if len(near) == 0:
+        near = np.arange(len(pts))
+    i = int(near[np.argmin(np.linalg.norm(pts[near] - centre, axis=1))])
+    return pts[i].copy(), i
