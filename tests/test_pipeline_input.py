@@ -45,7 +45,7 @@ def test_params_defaults_and_bounds():
     p = parse_params(None)
     assert (p.kind, p.resolution, p.force_order) == ("full", 128, 3)
     assert parse_params({"resolution": 64.0}).resolution == 64
-    for bad in (0, 15, 385, 10**9, 12.5, True, "128", None):
+    for bad in (0, 15, 385, 10**9, 12.5, True, "128", None, float("nan"), float("inf")):
         with pytest.raises(InputError) as e:
             parse_params({"resolution": bad})
         assert e.value.loc == ["params", "resolution"]

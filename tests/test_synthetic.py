@@ -368,7 +368,7 @@ def test_make_capture_is_deterministic():
 
 
 def test_bundled_sample_is_current(tmp_path):
-    rig, sil, truth = S.read_capture(S.SAMPLE_DIR)
+    rig, sil, truth = S.sample_capture()
     assert len(rig.cameras) == 7 and truth is not None
     assert sum(p.stat().st_size for p in S.SAMPLE_DIR.iterdir()) < 300_000
     S.main(["sample", str(tmp_path)])

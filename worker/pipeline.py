@@ -105,7 +105,8 @@ def _finite_positive(value: Any, loc: list) -> float:
 
 
 def _bounded_int(value: Any, lo: int, hi: int, loc: list) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+    if (isinstance(value, bool) or not isinstance(value, (int, float))
+            or not math.isfinite(value) or value != int(value)):
         raise InputError(loc, f"must be an integer in {lo}..{hi}")
     v = int(value)
     if not lo <= v <= hi:

@@ -1464,6 +1464,11 @@ SAMPLE_ARGS: dict[str, Any] = {"pose": "walk", "n_cameras": 7, "noise": None, "s
                                "width": 640, "height": 480}  # fmt: skip
 
 
+def sample_capture() -> tuple[Rig, dict[str, np.ndarray], dict[str, Any] | None]:
+    """The bundled sample capture (``worker/data/sample``): :func:`read_capture` of it."""
+    return read_capture(SAMPLE_DIR)
+
+
 def write_sample(directory: str | Path = SAMPLE_DIR) -> Path:
     """(Re)generate the bundled sample capture (deterministic)."""
     cap = make_capture(**SAMPLE_ARGS)
