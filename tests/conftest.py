@@ -55,7 +55,10 @@ def real_server(tmp_path_factory):
         pytest.skip("the numerical pipeline (worker.carve/field/streamlines/rigid/synthetic) "
                     "is not complete yet")
     server = LocalServer(tmp_path_factory.mktemp("real-server"), workers=1,
-                         env={"PYTHONPATH": str(ROOT)}).start(ready_timeout=400)
+                         env={"PYTHONPATH": str(ROOT),
+                              # one Numba cache across runs: compiling costs ~30 s on 2 cores
+                              "NUMBA_CACHE_DIR": str(ROOT / ".pytest_cache" / "numba")},
+                         ).start(ready_timeout=400)
     yield server
     server.stop()
 

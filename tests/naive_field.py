@@ -93,3 +93,78 @@ def naive_critical_points(
                     found.append((x + t[i, 0], y + t[i, 1], z + t[i, 2]))
     found.sort(key=lambda p: (p[2], p[1], p[0]))
     return np.asarray(found, dtype=np.float64).reshape(-1, 3)
+
+
+# --------------------------------------------------------------------------- shapes
+# Known-answer volumes (bool [z, y, x]) for the field and skeleton tests.
+
+
+def _points(shape: tuple[int, int, int]) -> np.ndarray:
+    z, y, x = np.mgrid[: shape[0], : shape[1], : shape[2]].astype(np.float64)
+    return np.stack([x, y, z], axis=-1)
+
+
+def tube(shape, a, b, r: float) -> np.ndarray:
+    """Capsule of radius ``r`` around the segment a-b (voxel ``(x, y, z)``)."""
+    p = _points(shape)
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / (ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1) <= r
+
+
+def cylinder(length: int = 40, r: float = 5.0, pad: int = 2) -> tuple[np.ndarray, tuple]:
+    """Flat-ended cylinder along z; returns (occupancy, (axis x, axis y, z0, z1))."""
+    n = int(2 * r + 2 * pad + 1)
+    p = _points((length + 2 * pad, n, n))
+    c = (n - 1) / 2
+    occ = ((p[..., 0] - c) ** 2 + (p[..., 1] - c) ** 2 <= r * r) & (p[..., 2] >= pad)
+    occ &= p[..., 2] < pad + length
+    return occ, (c, c, pad, pad + length - 1)
+
+
+def box(a: int = 30, b: int = 16, c: int = 10, pad: int = 2) -> np.ndarray:
+    occ = np.zeros((a + 2 * pad, b + 2 * pad, c + 2 * pad), dtype=bool)
+    occ[pad : pad + a, pad : pad + b, pad : pad + c] = True
+    return occ
+
+
+def l_shape(r: float = 4.0) -> np.ndarray:
+    s = (44, 14, 34)
+    return tube(s, (6, 7, 6), (6, 7, 38), r) | tube(s, (6, 7, 6), (28, 7, 6), r)
+
+
+def t_shape(r: float = 4.0) -> np.ndarray:
+    s = (40, 14, 50)
+    return tube(s, (25, 7, 5), (25, 7, 30), r) | tube(s, (5, 7, 30), (45, 7, 30), r)
+
+
+def x_shape(r: float = 4.0) -> np.ndarray:
+    s = (50, 14, 50)
+    return tube(s, (25, 7, 5), (25, 7, 45), r) | tube(s, (5, 7, 25), (45, 7, 25), r)
+
+
+def torus(big: float = 14.0, small: float = 4.5) -> np.ndarray:
+    n = int(2 * (big + small) + 5)
+    h = int(2 * small + 5)
+    p = _points((h, n, n))
+    c, cz = (n - 1) / 2, (h - 1) / 2
+    q = np.hypot(p[..., 0] - c, p[..., 1] - c) - big
+    return q * q + (p[..., 2] - cz) ** 2 <= small * small
+
+
+def sphere(r: float = 8.0) -> np.ndarray:
+    n = int(2 * r + 5)
+    p = _points((n, n, n))
+    c = (n - 1) / 2 + np.array([0.3, 0.2, -0.1])  # off the voxel lattice: no exact zeros
+    return np.linalg.norm(p - c, axis=-1) <= r
+
+
+def random_blob(shape, seed: int, fill: float = 0.5) -> np.ndarray:
+    """A smooth random blob (thresholded low-pass noise), fixed seed."""
+    rng = np.random.default_rng(seed)
+    f = np.fft.rfftn(rng.normal(size=shape))
+    k = np.sqrt(sum(g**2 for g in np.meshgrid(
+        *[np.fft.fftfreq(n) for n in shape[:-1]], np.fft.rfftfreq(shape[-1]), indexing="ij")))
+    smooth = np.fft.irfftn(f * np.exp(-((k / 0.12) ** 2)), s=shape, axes=(0, 1, 2))
+    return smooth > np.quantile(smooth, 1.0 - fill)

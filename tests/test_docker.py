@@ -184,8 +184,11 @@ def test_healthcheck_probes_healthz_which_the_app_serves(tmp_path):
 
     check = [rest for w, rest in stages()[-1] if w == "HEALTHCHECK"]
     assert len(check) == 1 and "/healthz" in check[0] and "HULLSKEL_PORT" in check[0]
+    from fastapi.testclient import TestClient
+
     app = create_app(Settings(data_dir=tmp_path))
-    assert {"/healthz", "/readyz"} <= {getattr(r, "path", "") for r in app.routes}
+    assert {"/healthz", "/readyz"} <= set(app.openapi()["paths"])
+    assert TestClient(app).get("/healthz").status_code == 200  # no lifespan: no workers needed
 
 
 def _cli_help(*argv: str) -> str:

@@ -411,6 +411,12 @@ def test_bundled_deepmimic_walk():
     hips = np.array([0.5 * (b.joints["left_hip"] + b.joints["right_hip"]) for b in bodies])
     assert hips[-1, 1] - hips[0, 1] > 500  # DeepMimic's forward (+x) walks along rig +Y
     assert S.load_pose("deepmimic:walk:5").name == "deepmimic:walk:5"
+    assert S.load_pose("deepmimic:walk:0.5").name == "deepmimic:walk:19"
+    assert S.load_pose("deepmimic:walk").name == "deepmimic:walk:19"
+    with pytest.raises(FileNotFoundError):
+        S.clip_frames("no_such_clip")
+    with pytest.raises(KeyError):
+        S.posed_body("no_such_pose")
 
 
 @needs_dm

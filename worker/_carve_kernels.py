@@ -549,31 +549,12 @@ def clean_runs(occ: np.ndarray) -> tuple[np.ndarray, int, int]:
     """
     nz, ny, nx = occ.shape
     nrows = nz * ny
-    # ---- foreground runs
-    cap = 1024
-    x0 = np.empty(cap, np.int64)
-    x1 = np.empty(cap, np.int64)
+    # ---- foreground runs (counted first: growing arrays inside the scan is ~50x slower)
+    n = _count_runs(occ)
+    x0 = np.empty(n, np.int64)
+    x1 = np.empty(n, np.int64)
     row_start = np.empty(nrows + 1, np.int64)
-    n = 0
-    for z in range(nz):
-        for y in range(ny):
-            row_start[z * ny + y] = n
-            x = 0
-            while x < nx:
-                if occ[z, y, x]:
-                    s = x
-                    while x < nx and occ[z, y, x]:
-                        x += 1
-                    if n == cap:
-                        cap *= 2
-                        x0 = _grow(x0, cap)
-                        x1 = _grow(x1, cap)
-                    x0[n] = s
-                    x1[n] = x - 1
-                    n += 1
-                else:
-                    x += 1
-    row_start[nrows] = n
+    _fill_runs(occ, row_start, x0, x1)
     out = np.zeros((nz, ny, nx), np.bool_)
     if n == 0:
         return out, 0, 0
@@ -645,7 +626,38 @@ def clean_runs(occ: np.ndarray) -> tuple[np.ndarray, int, int]:
 
 
 @njit(cache=True)
-def _grow(a: np.ndarray, cap: int) -> np.ndarray:
-    b = np.empty(cap, a.dtype)
-    b[: a.shape[0]] = a
-    return b
+def _count_runs(occ: np.ndarray) -> int:
+    nz, ny, nx = occ.shape
+    n = 0
+    for z in range(nz):
+        for y in range(ny):
+            prev = False
+            for x in range(nx):
+                v = occ[z, y, x]
+                if v and not prev:
+                    n += 1
+                prev = v
+    return n
+
+
+@njit(cache=True)
+def _fill_runs(occ: np.ndarray, row_start: np.ndarray, x0: np.ndarray, x1: np.ndarray) -> None:
+    """Runs of True along x, row (z, y) = z * ny + y holding runs row_start[r]:row_start[r+1]."""
+    nz, ny, nx = occ.shape
+    n = 0
+    for z in range(nz):
+        for y in range(ny):
+            row_start[z * ny + y] = n
+            prev = False
+            for x in range(nx):
+                v = occ[z, y, x]
+                if v and not prev:
+                    x0[n] = x
+                if prev and not v:
+                    x1[n] = x - 1
+                    n += 1
+                prev = v
+            if prev:
+                x1[n] = nx - 1
+                n += 1
+    row_start[nz * ny] = n

@@ -152,6 +152,8 @@ def detect_format(data: bytes | str | Mapping[str, bytes | str], name_hint: str 
                 if any("fisheye" in c for c in cams) and ("adjusted" in meta or "error" in meta):
                     return "pose2sim"
                 return "aniposelib"
+            if any(isinstance(v, dict) for v in doc.values()):
+                return "aniposelib"  # camera tables with a field missing: the reader says which
     tokens = text.split()
     if tokens and len(tokens) % 12 == 0 and all(_NUMBER.fullmatch(t) for t in tokens):
         return "projection"

@@ -38,12 +38,14 @@ from worker._field_kernels import (
     unit_divergence,
 )
 
-#: Cost model of :func:`choose_method`, measured on the 2-core dev box with
-#: bench/skeleton.py: the direct sum costs about this many seconds per (object voxel,
-#: charge) pair ...
-DIRECT_S_PER_PAIR = 0.45e-9
-#: ... and the FFT about this many per ``P log2 P`` of its padded size ``P``.
-FFT_S_PER_PLOGP = 0.8e-9
+#: Cost model of :func:`choose_method` (seconds), fitted to bench/skeleton.py runs on the
+#: 2-core dev box: the direct sum costs about this much per (object voxel, charge)
+#: pair (0.4-2 ns, depending on the load) ...
+DIRECT_S_PER_PAIR = 1.0e-9
+#: ... and the FFT about this much per ``P log2 P`` of its padded size ``P``, plus a
+#: fixed cost for its dozen transform calls.
+FFT_S_PER_PLOGP = 1.0e-9
+FFT_S_FIXED = 3.0e-4
 
 _WORKERS = max(1, min(2, os.cpu_count() or 1))
 
@@ -202,7 +204,7 @@ def choose_method(occupancy: np.ndarray) -> str:
     pairs = float(occ.sum()) * float(charge_layer(occ).sum())
     size = float(np.prod(fft_shape(occ.shape)))
     direct = DIRECT_S_PER_PAIR * pairs
-    fft = FFT_S_PER_PLOGP * size * np.log2(max(size, 2.0))
+    fft = FFT_S_FIXED + FFT_S_PER_PLOGP * size * np.log2(max(size, 2.0))
     return "direct" if direct < fft else "fft"
 
 

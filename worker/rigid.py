@@ -319,6 +319,14 @@ def _facing(leg_joints: list[dict], occ: np.ndarray, origin: np.ndarray, voxel: 
     for lj in leg_joints:
         f = foot_direction(occ, origin, voxel, lj["ankle"], lj["knee"], 0.13 * height)
         f = f - (f @ axis) * axis
+        # The leg's skeleton also turns into the foot at its end: end minus the point
+        # 0.12 H before it, across the body axis.
+        path = lj["path"]
+        corner, _, ok = step_along(path[::-1], path[-1], 0.12 * height)
+        g = path[-1] - corner if ok else np.zeros(3)
+        g = g - (g @ axis) * axis
+        if np.linalg.norm(g) > 0.03 * height:
+            f = f + 0.03 * height * unit(g)
         cues.append(f)
     total = cues[0] + cues[1]
     mag = float(np.linalg.norm(total)) / (0.03 * height)

@@ -21,8 +21,8 @@ import numpy as np
 
 from worker._trace_kernels import (
     END_CRITICAL,
-    END_SKELETON,
     END_EXIT,
+    END_SKELETON,
     END_STALL,
     bridge_path,
     divergence_minima,

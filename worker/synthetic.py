@@ -213,7 +213,7 @@ class Pose:
         return _skeleton(self, subject or Subject())[0]
 
 
-def _body_frame_pose(name: str, spec: dict[str, Any], lean: float = 0.0) -> Pose:
+def _body_frame_pose(name: str, spec: dict[str, Any]) -> Pose:
     """A pose from directions in the body frame: (out, forward, up) per side, where
     "out" is the side's lateral direction; centreline keys in (left, forward, up)."""
     left, fwd = np.array([-1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
@@ -845,13 +845,19 @@ def clip_joints(
 
 def load_pose(name: str) -> Pose:
     """A pose by name: a parametric pose ("walk", "kick", ...) or ``"source:clip[:frame]"``
-    ("deepmimic:walk:12", "cmu:131_01:500"; frame defaults to the middle of the clip)."""
+    ("deepmimic:walk:12", "cmu:131_01:500"; a frame with a decimal point, "deepmimic:run:0.5",
+    is a fraction of the clip; the default is the middle frame)."""
     if ":" not in name:
         return parametric_pose(name)
     parts = name.split(":")
     source, clip = parts[0], parts[1]
     frames = clip_frames(clip, source)
-    k = int(parts[2]) if len(parts) > 2 else len(frames) // 2
+    if len(parts) < 3:
+        k = len(frames) // 2
+    elif "." in parts[2]:
+        k = int(round(float(parts[2]) * (len(frames) - 1)))
+    else:
+        k = int(parts[2])
     return frames[k % len(frames)]
 
 
@@ -911,7 +917,7 @@ def _inside_kernel(pts: np.ndarray, cones: np.ndarray, ells: np.ndarray) -> np.n
 
 
 @njit(cache=True)
-def _voxel_kernel(occ, origin, vs, cones, ells, lo, hi):  # noqa: ANN001
+def _voxel_kernel(occ, origin, vs, cones, ells, lo, hi):
     nz, ny, nx = occ.shape
     n_c = cones.shape[0]
     for p in range(lo.shape[0]):
@@ -1043,7 +1049,7 @@ def calibration_error(
 
 
 @njit(cache=True)
-def _render_kernel(mask, xn, yn, x0, y0, cones, ells, rects):  # noqa: ANN001
+def _render_kernel(mask, xn, yn, x0, y0, cones, ells, rects):
     """Ray-cast primitives (camera frame) through pixel centres with normalised (x, y)."""
     n_c = cones.shape[0]
     for p in range(rects.shape[0]):
@@ -1411,6 +1417,12 @@ def make_capture(
     return Capture(out_rig, noisy, body, rig, truth)
 
 
+def _dumps(obj: Any) -> str:
+    """JSON with innermost lists on one line (readable rig.json / truth.json)."""
+    text = json.dumps(obj, indent=1)
+    return re.sub(r"\[\s+([^\[\]{}]*?)\s+\]", lambda m: "[" + " ".join(m.group(1).split()) + "]", text) + "\n"
+
+
 def write_capture(
     directory: str | Path,
     rig: Rig,
@@ -1423,7 +1435,7 @@ def write_capture(
     """
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    (d / "rig.json").write_text(json.dumps(rig.to_dict(), indent=1) + "\n")
+    (d / "rig.json").write_text(_dumps(rig.to_dict()))
     for name, m in silhouettes.items():
         ok = cv2.imwrite(str(d / f"{name}.png"), np.where(m, 255, 0).astype(np.uint8),
                          [cv2.IMWRITE_PNG_COMPRESSION, 9])  # fmt: skip
@@ -1433,7 +1445,7 @@ def write_capture(
         if "joints" not in truth:
             truth = {"units": rig.units, "joint_names": list(JOINT_NAMES),
                      "joints": {k: [float(x) for x in np.asarray(v)] for k, v in truth.items()}}  # fmt: skip
-        (d / "truth.json").write_text(json.dumps(truth, indent=1) + "\n")
+        (d / "truth.json").write_text(_dumps(truth))
     return d
 
 

@@ -1,0 +1,138 @@
+"""worker.field: charges, the FFT and direct-sum fields against the naive sum, divergence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from naive_field import cylinder, naive_charges, naive_unit_field, random_blob, tube
+
+from worker import field as wf
+from worker.field import charge_layer, fft_shape, repulsive_field
+
+MAX_DEG = 0.1  # the issue's bound on the direction error
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle between unit vectors (..., 3), robust near 0 (atan2 of cross and dot)."""
+    a = a.astype(np.float64)
+    b = b.astype(np.float64)
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), (a * b).sum(-1)))
+
+
+def shapes():
+    occ_touch = np.zeros((9, 7, 8), bool)
+    occ_touch[:, 2:5, :] = True  # touches four faces of the box: charges outside the grid
+    return {
+        "cylinder": cylinder(14, 3.0, 1)[0],
+        "blob": random_blob((14, 12, 10), seed=3, fill=0.45),
+        "tube": tube((12, 16, 11), (2, 2, 2), (8, 13, 9), 2.5),
+        "touching": occ_touch,
+        "voxel": np.pad(np.ones((1, 1, 1), bool), 2),
+    }
+
+
+@pytest.mark.parametrize("name", list(shapes()))
+def test_charge_layer_matches_naive(name):
+    occ = shapes()[name]
+    got = np.argwhere(charge_layer(occ))[:, ::-1] - 1  # (x, y, z) in object voxels
+    want = naive_charges(occ)
+    assert {tuple(p) for p in got} == {tuple(p) for p in want.astype(int)}
+    assert not (charge_layer(occ)[1:-1, 1:-1, 1:-1] & occ).any()  # charges are outside
+
+
+@pytest.mark.parametrize("name", list(shapes()))
+@pytest.mark.parametrize("method", ["fft", "direct"])
+def test_field_matches_naive_sum(name, method):
+    occ = shapes()[name]
+    ref = naive_unit_field(occ)
+    f = repulsive_field(occ, method=method)
+    assert f.method == method
+    assert f.vectors.shape == occ.shape + (3,) and f.vectors.dtype == np.float32
+    err = angle_deg(f.vectors[occ], ref[occ])
+    assert err.max() < MAX_DEG, f"{name}/{method}: {err.max():.4f} deg"
+    assert not f.vectors[~occ].any()  # zero outside the object
+    norms = np.linalg.norm(f.vectors[occ], axis=-1)
+    np.testing.assert_allclose(norms[np.linalg.norm(ref[occ], axis=-1) > 0], 1.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("order", [1, 2, 4, 5])
+def test_other_force_orders(order):
+    occ = shapes()["blob"]
+    ref = naive_unit_field(occ, order)
+    for method in ("fft", "direct"):
+        f = repulsive_field(occ, force_order=order, method=method)
+        assert angle_deg(f.vectors[occ], ref[occ]).max() < MAX_DEG
+
+
+def test_float64_fft_is_tighter():
+    occ = shapes()["blob"]
+    ref = naive_unit_field(occ)
+    f64 = repulsive_field(occ, method="fft", dtype="float64")
+    # the float32 storage of the unit vectors bounds what any method can show
+    assert angle_deg(f64.vectors[occ], ref[occ]).max() < 0.01
+
+
+def test_fft_is_linear_not_circular():
+    # two blobs at opposite ends of a long box: a circular convolution would make each
+    # feel the other through the wrap-around; the padded one must not
+    occ = np.zeros((40, 6, 6), bool)
+    occ[1:4, 1:5, 1:5] = True
+    occ[36:39, 1:5, 1:5] = True
+    ref = naive_unit_field(occ)
+    f = repulsive_field(occ, method="fft")
+    assert angle_deg(f.vectors[occ], ref[occ]).max() < MAX_DEG
+    assert all(p >= 2 * s + 1 for p, s in zip(fft_shape(occ.shape), occ.shape, strict=True))
+
+
+def test_kernel_spectra_cached_per_box():
+    occ = shapes()["blob"]
+    wf._kernel_spectra.cache_clear()
+    repulsive_field(occ, method="fft")
+    repulsive_field(occ, method="fft")
+    info = wf._kernel_spectra.cache_info()
+    assert info.misses == 1 and info.hits == 1
+
+
+def test_divergence_is_central_difference_of_unit_field():
+    occ = cylinder(16, 4.0, 1)[0]
+    ref = naive_unit_field(occ)
+    f = repulsive_field(occ)
+    nz, ny, nx = occ.shape
+    want = np.zeros(occ.shape)
+    for z, y, x in np.argwhere(occ):
+        if 0 < z < nz - 1 and 0 < y < ny - 1 and 0 < x < nx - 1:
+            if all(occ[z + a, y + b, x + c] for a, b, c in
+                   [(0, 0, 1), (0, 0, -1), (0, 1, 0), (0, -1, 0), (1, 0, 0), (-1, 0, 0)]):  # fmt: skip
+                want[z, y, x] = 0.5 * (
+                    ref[z, y, x + 1, 0] - ref[z, y, x - 1, 0]
+                    + ref[z, y + 1, x, 1] - ref[z, y - 1, x, 1]
+                    + ref[z + 1, y, x, 2] - ref[z - 1, y, x, 2]
+                )  # fmt: skip
+    np.testing.assert_allclose(f.divergence, want, atol=1e-4)
+    # the axis is a sink: the most negative divergence lies on it
+    z, y, x = np.unravel_index(np.argmin(f.divergence), occ.shape)
+    assert abs(x - (nx - 1) / 2) <= 0.5 and abs(y - (ny - 1) / 2) <= 0.5
+
+
+def test_auto_picks_by_size():
+    sparse = np.zeros((48, 48, 48), bool)  # a short wire in a big box: few pairs
+    sparse[20:30, 24, 24] = True
+    assert wf.choose_method(sparse) == "direct"
+    assert repulsive_field(sparse).method == "direct"
+    big = np.zeros((128, 30, 60), bool)  # a human-sized solid: the FFT
+    big[2:-2, 5:-5, 5:-5] = True
+    assert wf.choose_method(big) == "fft"
+
+
+def test_deterministic_and_edge_cases():
+    occ = shapes()["blob"]
+    a, b = repulsive_field(occ, method="fft"), repulsive_field(occ, method="fft")
+    assert np.array_equal(a.vectors, b.vectors) and np.array_equal(a.divergence, b.divergence)
+    empty = repulsive_field(np.zeros((4, 5, 6), bool))
+    assert not empty.vectors.any() and len(empty.charges) == 0
+    with pytest.raises(ValueError):
+        repulsive_field(np.zeros((4, 5), bool))
+    with pytest.raises(ValueError):
+        repulsive_field(occ, method="magic")
+    with pytest.raises(ValueError):
+        repulsive_field(occ, force_order=0)
