@@ -83,7 +83,7 @@ def measure(kind: str, workers: int, frames: list[dict], params: dict, job_fn: s
 
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, env=caps)
-            client = Client(cluster, set_as_default=False)
+            client = Client(cluster, set_as_default=False, direct_to_workers=True)
             executor = DaskExecutor(client=client, data_dir=tmp, job_fn=job_fn, warm=True)
         executor.start(lambda event: None)
         startup = time.perf_counter() - t0

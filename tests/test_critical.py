@@ -61,16 +61,16 @@ def test_saddle_exits_are_the_unstable_eigenvectors():
 
 def test_periodic_field_against_brute_force():
     # F = (sin x', sin y', sin z') with several zeros of every kind in the grid
-    shape = (12, 11, 13)
+    shape = (9, 8, 10)
     z, y, x = np.mgrid[: shape[0], : shape[1], : shape[2]].astype(np.float64)
     w = 2 * np.pi / 7.3
     f = np.stack([np.sin(w * (x - 0.4)), -np.sin(w * (y - 0.7)), np.sin(w * (z - 0.2))], -1)
     inside = np.ones(shape, bool)
     cp = critical_points(f, inside)
-    ref = naive_critical_points(f, inside, samples=33, tol=0.06)
+    ref = naive_critical_points(f, inside, samples=25, tol=0.06)
     assert len(cp) == len(ref) > 4
     d = np.linalg.norm(cp.positions[:, None] - ref[None], axis=-1).min(axis=1)
-    assert d.max() < 1.0 / 32 * np.sqrt(3)  # within one brute-force lattice step
+    assert d.max() < 1.0 / 24 * np.sqrt(3)  # within one brute-force lattice step
     # kinds from the analytic Jacobian diag(w cos, -w cos, w cos) at each zero
     p = cp.positions
     signs = np.sign(

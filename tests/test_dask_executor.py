@@ -53,7 +53,7 @@ def client():
         sys.path.insert(0, here)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None, env=THREAD_CAPS) as cluster:
-        with distributed.Client(cluster, set_as_default=False) as c:
+        with distributed.Client(cluster, set_as_default=False, direct_to_workers=True) as c:
             c.wait_for_workers(2, timeout=60)
             yield c
 
@@ -111,6 +111,17 @@ def test_outcome_names_the_dask_worker_and_progress_arrives(client, events):
         assert ex.scattered == 0  # a few kB of PNG ride inside the task
     finally:
         ex.shutdown()
+
+
+def test_executor_connects_by_address_as_the_service_does(client, events):
+    ex = DaskExecutor(client.scheduler.address, job_fn=FAKE, warm=True)
+    ex.start(events)  # warm=True: the worker plugin imports the job (no warm_up hook in it)
+    try:
+        assert ex.client is not client and ex.client.direct_to_workers
+        assert ex.submit("job_addr", _payload()).result(timeout=30)["ok"]
+    finally:
+        ex.shutdown()
+    assert ex.client.status == "closed" and client.status == "running"
 
 
 def test_job_errors_come_back_as_outcomes(client, events):

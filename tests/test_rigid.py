@@ -70,8 +70,7 @@ def test_any_up_vector_and_units():
     base = rigid_skeleton(bone_polylines(body.joints), _Hull(occ, origin, 20.0), [0, 0, 1.0])
     # world' = R world / 1000 with R: z -> y (Y up), x -> x
     R = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
-    occ_r = np.transpose(occ, (1, 0, 2))[::-1]  # [z,y,x] -> [y',...]: build explicitly below
-    # Rebuild the rotated grid exactly: new index (z', y', x') = (-y, z, x).
+    # The rotated grid: new index (z', y', x') = (-y, z, x).
     occ_r = np.ascontiguousarray(np.transpose(occ, (1, 0, 2))[::-1, :, :])
     ny = occ.shape[1]
     origin_r = (R @ (origin + np.array([0, (ny - 1) * 20.0, 0]))) / 1000.0

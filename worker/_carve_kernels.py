@@ -104,16 +104,18 @@ def _count(sat: np.ndarray, meta: np.ndarray, c: int, a0: int, a1: int, b0: int,
 
 @njit(cache=True, inline="always")
 def _point_in(
-    K: np.ndarray, d: np.ndarray, R: np.ndarray, t: np.ndarray, w: int, h: int,
+    Ks: np.ndarray, ds: np.ndarray, Rs: np.ndarray, ts: np.ndarray, sizes: np.ndarray,
     sat: np.ndarray, meta: np.ndarray, c: int, X: float, Y: float, Z: float,
 ) -> bool:
     """Is world point (X, Y, Z) on a foreground pixel of camera ``c``?
 
-    Same arithmetic, in the same order, as ``camera.project_points_kernel``.
+    Same arithmetic, in the same order, as ``camera.project_points_kernel``.  (Camera
+    arrays are indexed here rather than sliced by callers: a slice per call costs a
+    reference-count update, which dominates in these tight loops.)
     """
-    Xc = R[0, 0] * X + R[0, 1] * Y + R[0, 2] * Z + t[0]
-    Yc = R[1, 0] * X + R[1, 1] * Y + R[1, 2] * Z + t[1]
-    Zc = R[2, 0] * X + R[2, 1] * Y + R[2, 2] * Z + t[2]
+    Xc = Rs[c, 0, 0] * X + Rs[c, 0, 1] * Y + Rs[c, 0, 2] * Z + ts[c, 0]
+    Yc = Rs[c, 1, 0] * X + Rs[c, 1, 1] * Y + Rs[c, 1, 2] * Z + ts[c, 1]
+    Zc = Rs[c, 2, 0] * X + Rs[c, 2, 1] * Y + Rs[c, 2, 2] * Z + ts[c, 2]
     if Zc <= 0.0:
         return False
     x = Xc / Zc
@@ -121,13 +123,15 @@ def _point_in(
     r2 = x * x + y * y
     r4 = r2 * r2
     r6 = r4 * r2
-    radial = (1.0 + d[0] * r2 + d[1] * r4 + d[4] * r6) / (1.0 + d[5] * r2 + d[6] * r4 + d[7] * r6)
-    xd = x * radial + 2.0 * d[2] * x * y + d[3] * (r2 + 2.0 * x * x)
-    yd = y * radial + d[2] * (r2 + 2.0 * y * y) + 2.0 * d[3] * x * y
-    fu = K[0, 0] * xd + K[0, 1] * yd + K[0, 2] + 0.5
-    fv = K[1, 1] * yd + K[1, 2] + 0.5
+    radial = (1.0 + ds[c, 0] * r2 + ds[c, 1] * r4 + ds[c, 4] * r6) / (
+        1.0 + ds[c, 5] * r2 + ds[c, 6] * r4 + ds[c, 7] * r6
+    )
+    xd = x * radial + 2.0 * ds[c, 2] * x * y + ds[c, 3] * (r2 + 2.0 * x * x)
+    yd = y * radial + ds[c, 2] * (r2 + 2.0 * y * y) + 2.0 * ds[c, 3] * x * y
+    fu = Ks[c, 0, 0] * xd + Ks[c, 0, 1] * yd + Ks[c, 0, 2] + 0.5
+    fv = Ks[c, 1, 1] * yd + Ks[c, 1, 2] + 0.5
     # written so that NaN fails every comparison and lands outside
-    if not (fu >= 0.0 and fu < w and fv >= 0.0 and fv < h):
+    if not (fu >= 0.0 and fu < sizes[c, 0] and fv >= 0.0 and fv < sizes[c, 1]):
         return False
     iu = int(math.floor(fu))
     iv = int(math.floor(fv))
@@ -167,14 +171,17 @@ def _ipoly(c1: float, c2: float, c3: float, s0: float, s1: float) -> tuple[float
 
 @njit(cache=True)
 def _box_status(
-    K: np.ndarray, d: np.ndarray, R: np.ndarray, t: np.ndarray, w: int, h: int,
+    Ks: np.ndarray, ds: np.ndarray, Rs: np.ndarray, ts: np.ndarray, sizes: np.ndarray,
     sat: np.ndarray, meta: np.ndarray, c: int, has_dist: bool,
     lx: float, ly: float, lz: float, hx: float, hy: float, hz: float,
 ) -> int:
     """OUT / IN / SPLIT for every point of the world box [l, h] seen by camera ``c``."""
-    bx = R[0, 0] * lx + R[0, 1] * ly + R[0, 2] * lz + t[0]
-    by = R[1, 0] * lx + R[1, 1] * ly + R[1, 2] * lz + t[1]
-    bz = R[2, 0] * lx + R[2, 1] * ly + R[2, 2] * lz + t[2]
+    r00, r01, r02 = Rs[c, 0, 0], Rs[c, 0, 1], Rs[c, 0, 2]
+    r10, r11, r12 = Rs[c, 1, 0], Rs[c, 1, 1], Rs[c, 1, 2]
+    r20, r21, r22 = Rs[c, 2, 0], Rs[c, 2, 1], Rs[c, 2, 2]
+    bx = r00 * lx + r01 * ly + r02 * lz + ts[c, 0]
+    by = r10 * lx + r11 * ly + r12 * lz + ts[c, 1]
+    bz = r20 * lx + r21 * ly + r22 * lz + ts[c, 2]
     ex, ey, ez = hx - lx, hy - ly, hz - lz
     xmin = ymin = zmin = math.inf
     xmax = ymax = zmax = -math.inf
@@ -182,9 +189,9 @@ def _box_status(
         sx = ex if k & 1 else 0.0
         sy = ey if k & 2 else 0.0
         sz = ez if k & 4 else 0.0
-        X = bx + R[0, 0] * sx + R[0, 1] * sy + R[0, 2] * sz
-        Y = by + R[1, 0] * sx + R[1, 1] * sy + R[1, 2] * sz
-        Z = bz + R[2, 0] * sx + R[2, 1] * sy + R[2, 2] * sz
+        X = bx + r00 * sx + r01 * sy + r02 * sz
+        Y = by + r10 * sx + r11 * sy + r12 * sz
+        Z = bz + r20 * sx + r21 * sy + r22 * sz
         zmin = min(zmin, Z)
         zmax = max(zmax, Z)
         if Z > 0.0:
@@ -198,33 +205,35 @@ def _box_status(
         return OUT  # depth is linear: the whole box is behind the camera
     if zmin <= 0.0:
         return SPLIT  # straddles the camera plane: no finite image bound
+    w = sizes[c, 0]
+    h = sizes[c, 1]
     if has_dist:
         x2l, x2h = _isq(xmin, xmax)
         y2l, y2h = _isq(ymin, ymax)
         r2l, r2h = x2l + y2l, x2h + y2h
-        nl, nh = _ipoly(d[0], d[1], d[4], r2l, r2h)
-        dl, dh = _ipoly(d[5], d[6], d[7], r2l, r2h)
+        nl, nh = _ipoly(ds[c, 0], ds[c, 1], ds[c, 4], r2l, r2h)
+        dl, dh = _ipoly(ds[c, 5], ds[c, 6], ds[c, 7], r2l, r2h)
         if dl <= 0.0:
             return SPLIT
         ql, qh = _imul(nl, nh, 1.0 / dh, 1.0 / dl)  # radial factor
         xyl, xyh = _imul(xmin, xmax, ymin, ymax)
         a0, a1 = _imul(xmin, xmax, ql, qh)
-        b0, b1 = _iscale(2.0 * d[2], xyl, xyh)
-        e0, e1 = _iscale(d[3], r2l + 2.0 * x2l, r2h + 2.0 * x2h)
+        b0, b1 = _iscale(2.0 * ds[c, 2], xyl, xyh)
+        e0, e1 = _iscale(ds[c, 3], r2l + 2.0 * x2l, r2h + 2.0 * x2h)
         xdl, xdh = a0 + b0 + e0, a1 + b1 + e1
         a0, a1 = _imul(ymin, ymax, ql, qh)
-        b0, b1 = _iscale(d[2], r2l + 2.0 * y2l, r2h + 2.0 * y2h)
-        e0, e1 = _iscale(2.0 * d[3], xyl, xyh)
+        b0, b1 = _iscale(ds[c, 2], r2l + 2.0 * y2l, r2h + 2.0 * y2h)
+        e0, e1 = _iscale(2.0 * ds[c, 3], xyl, xyh)
         ydl, ydh = a0 + b0 + e0, a1 + b1 + e1
     else:
         xdl, xdh, ydl, ydh = xmin, xmax, ymin, ymax
-    a0, a1 = _iscale(K[0, 0], xdl, xdh)
-    b0, b1 = _iscale(K[0, 1], ydl, ydh)
-    ul = a0 + b0 + K[0, 2] + 0.5 - PAD_PX
-    uh = a1 + b1 + K[0, 2] + 0.5 + PAD_PX
-    a0, a1 = _iscale(K[1, 1], ydl, ydh)
-    vl = a0 + K[1, 2] + 0.5 - PAD_PX
-    vh = a1 + K[1, 2] + 0.5 + PAD_PX
+    a0, a1 = _iscale(Ks[c, 0, 0], xdl, xdh)
+    b0, b1 = _iscale(Ks[c, 0, 1], ydl, ydh)
+    ul = a0 + b0 + Ks[c, 0, 2] + 0.5 - PAD_PX
+    uh = a1 + b1 + Ks[c, 0, 2] + 0.5 + PAD_PX
+    a0, a1 = _iscale(Ks[c, 1, 1], ydl, ydh)
+    vl = a0 + Ks[c, 1, 2] + 0.5 - PAD_PX
+    vh = a1 + Ks[c, 1, 2] + 0.5 + PAD_PX
     if not (uh >= 0.0 and ul < w and vh >= 0.0 and vl < h):
         return OUT if (uh < 0.0 or ul >= w or vh < 0.0 or vl >= h) else SPLIT  # NaN: split
     clipped = ul < 0.0 or uh >= w or vl < 0.0 or vh >= h
@@ -262,34 +271,35 @@ def carve_octree(
     gy = (ny + block - 1) // block
     gx = (nx + block - 1) // block
     nb = gz * gy * gx
+    ox, oy, oz = origin[0], origin[1], origin[2]
     for b in prange(nb):
         bz0 = (b // (gy * gx)) * block
         by0 = ((b // gx) % gy) * block
         bx0 = (b % gx) * block
         cap = 8 * 24
         st = np.empty((cap, 6), np.int64)
-        masks = np.empty((cap, C), np.bool_)
+        masks = np.ones((cap, C), np.bool_)
+        mask = np.empty(C, np.bool_)
         st[0, 0], st[0, 1] = bz0, min(bz0 + block, nz)
         st[0, 2], st[0, 3] = by0, min(by0 + block, ny)
         st[0, 4], st[0, 5] = bx0, min(bx0 + block, nx)
-        masks[0, :] = True
         sp = 1
-        mask = np.empty(C, np.bool_)
         while sp > 0:
             sp -= 1
             z0, z1, y0, y1, x0, x1 = st[sp, 0], st[sp, 1], st[sp, 2], st[sp, 3], st[sp, 4], st[sp, 5]
-            mask[:] = masks[sp]
-            lx, ly, lz = origin[0] + vs * x0, origin[1] + vs * y0, origin[2] + vs * z0
-            hx = origin[0] + vs * (x1 - 1)
-            hy = origin[1] + vs * (y1 - 1)
-            hz = origin[2] + vs * (z1 - 1)
+            for c in range(C):
+                mask[c] = masks[sp, c]
+            lx, ly, lz = ox + vs * x0, oy + vs * y0, oz + vs * z0
+            hx = ox + vs * (x1 - 1)
+            hy = oy + vs * (y1 - 1)
+            hz = oz + vs * (z1 - 1)
             out = False
             undecided = 0
             for c in range(C):
                 if not mask[c]:
                     continue
-                s = _box_status(Ks[c], dists[c], Rs[c], ts[c], sizes[c, 0], sizes[c, 1],
-                                sat, meta, c, has_dist[c], lx, ly, lz, hx, hy, hz)
+                s = _box_status(Ks, dists, Rs, ts, sizes, sat, meta, c, has_dist[c],
+                                lx, ly, lz, hx, hy, hz)
                 if s == OUT:
                     out = True
                     break
@@ -300,20 +310,22 @@ def carve_octree(
             if out:
                 continue
             if undecided == 0:
-                occ[z0:z1, y0:y1, x0:x1] = True
+                for iz in range(z0, z1):
+                    for iy in range(y0, y1):
+                        for ix in range(x0, x1):
+                            occ[iz, iy, ix] = True
                 continue
             if z1 - z0 <= leaf and y1 - y0 <= leaf and x1 - x0 <= leaf:
                 for iz in range(z0, z1):
-                    Z = origin[2] + vs * iz
+                    Z = oz + vs * iz
                     for iy in range(y0, y1):
-                        Y = origin[1] + vs * iy
+                        Y = oy + vs * iy
                         for ix in range(x0, x1):
-                            X = origin[0] + vs * ix
+                            X = ox + vs * ix
                             inside = True
                             for c in range(C):
                                 if mask[c] and not _point_in(
-                                    Ks[c], dists[c], Rs[c], ts[c], sizes[c, 0], sizes[c, 1],
-                                    sat, meta, c, X, Y, Z,
+                                    Ks, dists, Rs, ts, sizes, sat, meta, c, X, Y, Z
                                 ):
                                     inside = False
                                     break
@@ -332,7 +344,8 @@ def carve_octree(
                 st[sp, 0], st[sp, 1], st[sp, 2], st[sp, 3], st[sp, 4], st[sp, 5] = (
                     cz0, cz1, cy0, cy1, cx0, cx1
                 )
-                masks[sp, :] = mask
+                for c in range(C):
+                    masks[sp, c] = mask[c]
                 sp += 1
     return occ
 
@@ -362,29 +375,29 @@ def hull_bounds(
         cap = 8 * (depth + 2)
         st = np.empty((cap, 6))
         dep = np.empty(cap, np.int64)
-        masks = np.empty((cap, C), np.bool_)
-        st[0, :3] = lo
-        st[0, 3:] = hi
-        dep[0] = 0
-        masks[0, :] = True
-        sp = 1
+        masks = np.ones((cap, C), np.bool_)
         mask = np.empty(C, np.bool_)
+        for a in range(3):
+            st[0, a] = lo[a]
+            st[0, 3 + a] = hi[a]
+        dep[0] = 0
+        sp = 1
         while sp > 0:
             sp -= 1
-            cl = st[sp, :3].copy()
-            ch = st[sp, 3:].copy()
+            lx, ly, lz, hx, hy, hz = st[sp, 0], st[sp, 1], st[sp, 2], st[sp, 3], st[sp, 4], st[sp, 5]
             dd = dep[sp]
-            mask[:] = masks[sp]
-            obj = ch[axis] if maximise else -cl[axis]
+            obj = st[sp, 3 + axis] if maximise else -st[sp, axis]
             if obj <= best:
                 continue
+            for c in range(C):
+                mask[c] = masks[sp, c]
             out = False
             undecided = 0
             for c in range(C):
                 if not mask[c]:
                     continue
-                s = _box_status(Ks[c], dists[c], Rs[c], ts[c], sizes[c, 0], sizes[c, 1],
-                                sat, meta, c, has_dist[c], cl[0], cl[1], cl[2], ch[0], ch[1], ch[2])
+                s = _box_status(Ks, dists, Rs, ts, sizes, sat, meta, c, has_dist[c],
+                                lx, ly, lz, hx, hy, hz)
                 if s == OUT:
                     out = True
                     break
@@ -397,24 +410,23 @@ def hull_bounds(
             if undecided == 0 or dd >= depth:
                 best = obj
                 continue
-            mid = 0.5 * (cl + ch)
-            # push the child on the far side of ``axis`` last so it is popped first
+            mx, my, mz = 0.5 * (lx + hx), 0.5 * (ly + hy), 0.5 * (lz + hz)
+            # push the children on the far side of ``axis`` last so they are popped first
             for j in range(8):
                 far = j >= 4
                 q = j & 3
-                sel = np.empty(3, np.int64)
-                sel[axis] = 1 if far == maximise else 0
-                sel[(axis + 1) % 3] = q & 1
-                sel[(axis + 2) % 3] = (q >> 1) & 1
-                for a in range(3):
-                    if sel[a] == 1:
-                        st[sp, a] = mid[a]
-                        st[sp, 3 + a] = ch[a]
-                    else:
-                        st[sp, a] = cl[a]
-                        st[sp, 3 + a] = mid[a]
+                upper_axis = far == maximise
+                ua = (q & 1) == 1
+                ub = (q & 2) == 2
+                ux = upper_axis if axis == 0 else (ua if axis == 2 else ub)
+                uy = upper_axis if axis == 1 else (ua if axis == 0 else ub)
+                uz = upper_axis if axis == 2 else (ua if axis == 1 else ub)
+                st[sp, 0], st[sp, 3] = (mx, hx) if ux else (lx, mx)
+                st[sp, 1], st[sp, 4] = (my, hy) if uy else (ly, my)
+                st[sp, 2], st[sp, 5] = (mz, hz) if uz else (lz, mz)
                 dep[sp] = dd + 1
-                masks[sp, :] = mask
+                for c in range(C):
+                    masks[sp, c] = mask[c]
                 sp += 1
         if best > -math.inf:
             res[k] = best if maximise else -best

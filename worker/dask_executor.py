@@ -17,7 +17,8 @@ What travels where:
   ``scatter_bytes`` it is scattered straight to one worker (``direct=True``), bypassing the
   scheduler; if that worker dies the scattered copy is gone, so the executor scatters and
   submits again from the service's copy (``max_resubmits`` times).
-- The result comes back from the worker to the client directly.
+- The result comes back from the worker to the client directly (``direct_to_workers``; an
+  injected client gathers as it was configured).
 - Progress events (a few small dicts per job) go through the scheduler's event log
   (``Worker.log_event`` -> ``Client.subscribe_topic``).
 - Cancellation reuses ``run_task``'s cancel files: ``cancel`` touches the file in every
@@ -231,8 +232,9 @@ class DaskExecutor:
         self._on_progress = on_progress
         t0 = time.perf_counter()
         if self._client is None:
+            # direct_to_workers: results come from the worker, not relayed by the scheduler.
             self._client = Client(self.address, timeout=self.connect_timeout_s,
-                                  set_as_default=False)
+                                  set_as_default=False, direct_to_workers=True)
         self._client.wait_for_workers(1, timeout=self.connect_timeout_s)
         self._client.subscribe_topic(TOPIC, self._forward)
         self._client.register_plugin(WarmUp(self.job_fn, self.warm), name=WarmUp.name)
@@ -316,8 +318,15 @@ class DaskExecutor:
         return any(str(w.get("name")) == worker or w.get("id") == worker for w in workers)
 
     def rebuild(self) -> None:
-        """Nothing to rebuild: Dask reschedules lost work; nannies or compose restart workers."""
+        """Dask reschedules lost work and nannies (or compose) restart workers; only a client
+        of ours that gave up on a vanished scheduler is replaced (blocking, like start)."""
         self.restarts += 1
+        if self._own_client and self._client is not None and self._client.status in (
+                "closing", "closed", "failed"):
+            log.warning("dask client is %s; reconnecting to %s", self._client.status, self.address)
+            self.ready = False
+            self._client = None
+            self.start(self._on_progress)
 
     def cancel(self, job_id: str) -> None:
         """Touch the job's cancel file on every worker (without blocking the caller)."""

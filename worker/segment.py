@@ -38,7 +38,8 @@ class SegmentError(ValueError):
 
 @dataclass(frozen=True)
 class SegmentParams:
-    """Background subtraction settings (pixel sizes are for the full-resolution image).
+    """Background subtraction settings.  Pixel sizes are for an image 1080 rows high and
+    scale with the image's height (a 480-row image uses 4/9 of them).
 
     threshold : Lab colour distance (after weighting) above which a pixel is foreground.
     luminance_weight : weight of the lightness difference (shadows: < 1).
@@ -123,8 +124,17 @@ def refine_plate(frames: np.ndarray, masks: np.ndarray, plate: np.ndarray,
 # --------------------------------------------------------------------------- per frame
 
 
+REFERENCE_ROWS = 1080
+
+
+def _px(size: int, rows: int) -> int:
+    """A ``SegmentParams`` pixel size at an image of ``rows`` rows (0 stays off)."""
+    return 0 if size <= 0 else max(1, int(round(size * rows / REFERENCE_ROWS)))
+
+
 def _lab(img: np.ndarray, blur_px: int) -> np.ndarray:
-    if blur_px > 0:
+    blur_px = _px(blur_px, img.shape[0])
+    if blur_px > 1:
         k = blur_px | 1
         img = cv2.GaussianBlur(img, (k, k), 0)
     return cv2.cvtColor(img.astype(np.float32) / 255.0, cv2.COLOR_BGR2LAB)
@@ -160,10 +170,11 @@ def clean_mask(mask: np.ndarray, params: SegmentParams | None = None) -> np.ndar
     """Morphology (open, close), component filtering and hole filling of a raw mask."""
     p = params or SegmentParams()
     m = mask.astype(np.uint8)
-    if p.open_px > 1:
-        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disk(p.open_px))
-    if p.close_px > 1:
-        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disk(p.close_px))
+    open_px, close_px = _px(p.open_px, m.shape[0]), _px(p.close_px, m.shape[0])
+    if open_px > 1:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disk(open_px))
+    if close_px > 1:
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disk(close_px))
     n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
     if n > 1:
         areas = stats[1:, cv2.CC_STAT_AREA]

@@ -1,0 +1,194 @@
+"""Time the curve skeleton (field, critical points, streamlines) at resolution 128.
+
+Cases: a standing synthetic human carved from 7 clean views and from 4 noisy views
+(ragged silhouette boundaries), plus an A-pose pair.  For each: the median wall time of
+each stage (``repulsive_field`` with the auto-chosen exact form, ``critical_points``,
+``trace_skeleton``), the parallel direct Numba sum and the FFT forced, and the naive
+numpy sum once (for the ratio).  Then side by side on the same hulls: our skeleton
+against ``skimage.morphology.skeletonize`` (3-D thinning) and ``kimimaro`` (TEASAR):
+end points, connected components, time.  Those two are bench dependencies only.
+
+    .venv/bin/python bench/skeleton.py [--repeats 15] [--no-naive] [--no-compare]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
+
+from worker.critical import critical_points  # noqa: E402
+from worker.field import fft_shape, repulsive_field  # noqa: E402
+from worker.streamlines import curve_skeleton, trace_skeleton  # noqa: E402
+
+EXTREMITIES = ("head", "left_wrist", "right_wrist", "left_ankle", "right_ankle")
+
+
+def human_hull(pose: str, n_cameras: int, noisy: bool, seed: int = 0):
+    """(body, hull) of a synthetic subject carved at resolution 128."""
+    from worker import synthetic as syn
+    from worker.carve import carve_hull
+
+    body = syn.posed_body(pose, rng=seed)
+    rig = syn.ring_rig(n_cameras, rng=seed)
+    sils = syn.render_silhouettes(body, rig)
+    if noisy:
+        rng = np.random.default_rng(seed + 1)
+        sils = {k: syn.ragged_boundary(v, 1.5, rng) for k, v in sils.items()}
+    return body, carve_hull(rig, sils, 128)
+
+
+def median_ms(fn, repeats: int) -> float:
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts) * 1e3)
+
+
+def graph_stats(n_vertices: int, edges: np.ndarray) -> tuple[int, int]:
+    """(end points, connected components) of an undirected graph."""
+    deg = np.bincount(np.asarray(edges, dtype=np.int64).ravel(), minlength=n_vertices)
+    parent = list(range(n_vertices))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for a, b in np.asarray(edges, dtype=np.int64).reshape(-1, 2):
+        parent[root(int(a))] = root(int(b))
+    return int((deg == 1).sum()), len({root(i) for i in range(n_vertices)})
+
+
+def thinning(occ: np.ndarray) -> tuple[int, int, float]:
+    """skimage 3-D thinning: (end voxels, 26-connected components, seconds)."""
+    from scipy import ndimage
+    from skimage.morphology import skeletonize
+
+    t = time.perf_counter()
+    sk = skeletonize(occ)
+    dt = time.perf_counter() - t
+    sk = sk > 0
+    nb = ndimage.convolve(sk.astype(np.uint8), np.ones((3, 3, 3), np.uint8), mode="constant")
+    ends = int((sk & (nb == 2)).sum())  # itself + one neighbour
+    _, ncomp = ndimage.label(sk, structure=np.ones((3, 3, 3)))
+    return ends, int(ncomp), dt
+
+
+def teasar(occ: np.ndarray, voxel_size: float) -> tuple[int, int, float]:
+    """kimimaro TEASAR: (end vertices, components, seconds)."""
+    import kimimaro
+
+    labels = np.ascontiguousarray(occ.transpose(2, 1, 0)).astype(np.uint32)  # x, y, z
+    t = time.perf_counter()
+    skels = kimimaro.skeletonize(
+        labels,
+        teasar_params={"scale": 1.5, "const": 300},  # kimimaro's documented defaults (nm)
+        anisotropy=(voxel_size, voxel_size, voxel_size),
+        dust_threshold=0,
+        fix_branching=True,
+        progress=False,
+        parallel=1,
+    )
+    dt = time.perf_counter() - t
+    s = skels[1]
+    ends, comps = graph_stats(len(s.vertices), s.edges)
+    return ends, comps, dt
+
+
+def run_case(name, pose, n_cameras, noisy, args) -> dict:
+    body, hull = human_hull(pose, n_cameras, noisy)
+    occ, origin, vs = hull.occupancy, hull.origin, hull.voxel_size
+    curve_skeleton(occ, origin, vs)  # warm: numba cache, kernel spectra
+    fld = repulsive_field(occ)
+    crit = critical_points(fld.vectors, fld.inside)
+    row = {
+        "case": name,
+        "shape": occ.shape,
+        "voxels": int(occ.sum()),
+        "charges": len(fld.charges),
+        "fft_shape": fft_shape(occ.shape),
+        "auto": fld.method,
+        "field_ms": median_ms(lambda: repulsive_field(occ), args.repeats),
+        "critical_ms": median_ms(lambda: critical_points(fld.vectors, fld.inside), args.repeats),
+        "streamlines_ms": median_ms(lambda: trace_skeleton(fld, crit, origin, vs), args.repeats),
+        "fft_ms": median_ms(lambda: repulsive_field(occ, method="fft"), args.repeats),
+        "direct_ms": median_ms(lambda: repulsive_field(occ, method="direct"), max(3, args.repeats // 3)),
+        "end_to_end_ms": median_ms(lambda: curve_skeleton(occ, origin, vs), args.repeats),
+    }  # fmt: skip
+    row["total_ms"] = row["field_ms"] + row["critical_ms"] + row["streamlines_ms"]
+    if args.naive:
+        from naive_field import naive_raw_field
+
+        t = time.perf_counter()
+        naive_raw_field(occ)
+        row["naive_ms"] = (time.perf_counter() - t) * 1e3
+    s = curve_skeleton(occ, origin, vs)
+    pts = s.points()
+    row["ends"] = len(s.end_points())
+    row["components"] = s.n_components()
+    row["edges"] = len(s.edges)
+    row["extremity_mm"] = {j: float(np.linalg.norm(pts - body.joints[j], axis=1).min())
+                           for j in EXTREMITIES}  # fmt: skip
+    if args.compare:
+        row["thinning"] = thinning(occ)
+        row["teasar"] = teasar(occ, vs)
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--no-naive", dest="naive", action="store_false")
+    ap.add_argument("--no-compare", dest="compare", action="store_false")
+    args = ap.parse_args()
+    try:
+        import numba
+
+        threads = numba.get_num_threads()
+    except ImportError:
+        threads = 0
+    print(f"numba threads {threads}; load average {os.getloadavg()[0]:.2f} "
+          f"on {os.cpu_count()} cpus; repeats {args.repeats}")  # fmt: skip
+    cases = [
+        ("stand, 7 clean views", "stand", 7, False),
+        ("stand, 4 noisy views", "stand", 4, True),
+        ("a_pose, 7 clean views", "a_pose", 7, False),
+        ("a_pose, 4 noisy views", "a_pose", 4, True),
+    ]
+    rows = [run_case(*c, args) for c in cases]
+    print("\n| case | grid | auto | field | critical | streamlines | **total** | "
+          "end-to-end | FFT | direct | naive | ends | comps | max extremity mm |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        naive = f"{r['naive_ms']:.0f}" if "naive_ms" in r else "-"
+        print(f"| {r['case']} | {'x'.join(map(str, r['shape']))} | {r['auto']} | "
+              f"{r['field_ms']:.1f} | {r['critical_ms']:.1f} | {r['streamlines_ms']:.1f} | "
+              f"**{r['total_ms']:.1f}** | {r['end_to_end_ms']:.1f} | {r['fft_ms']:.1f} | "
+              f"{r['direct_ms']:.1f} | {naive} | {r['ends']} | {r['components']} | "
+              f"{max(r['extremity_mm'].values()):.0f} |")  # fmt: skip
+    print("\n(times: median ms; FFT grid per case: "
+          + ", ".join(f"{'x'.join(map(str, r['fft_shape']))}" for r in rows) + ")")
+    if args.compare:
+        print("\n| case | ours: ends / comps / ms | thinning: ends / comps / ms | "
+              "TEASAR: ends / comps / ms |")  # fmt: skip
+        print("|---|---|---|---|")
+        for r in rows:
+            th, te = r["thinning"], r["teasar"]
+            print(f"| {r['case']} | {r['ends']} / {r['components']} / {r['end_to_end_ms']:.0f} | "
+                  f"{th[0]} / {th[1]} / {th[2] * 1e3:.0f} | {te[0]} / {te[1]} / {te[2] * 1e3:.0f} |")  # fmt: skip
+    print(f"\nload average at the end {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
