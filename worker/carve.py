@@ -30,9 +30,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from worker import _carve_kernels as _k
@@ -40,7 +42,7 @@ from worker.camera import Rig, camera_arrays
 
 MARGIN = 2  # empty voxels around the subject box on every side
 BLOCK = 16  # voxels a side of the blocks carved in parallel
-LEAF = 2  # cells at most this many voxels a side test every centre
+LEAF = 4  # cells at most this many voxels a side test every centre (a cell test costs ~4 point tests)
 MAX_RESOLUTION = 1024
 _MAX_POLY_CAMERAS = 12  # the capture box from a subset of cameras is still a valid bound
 
@@ -247,7 +249,8 @@ def subject_box(rig: Rig, tables: _Tables, resolution: int) -> tuple[np.ndarray,
     # leaf cells about one voxel: the bound is then within a voxel of tight (MARGIN covers it)
     depth = int(math.ceil(math.log2(resolution)))
     for _ in range(3):
-        b = _k.hull_bounds(*tables.arrays, tables.sat, tables.meta, tables.has_dist, lo, hi, depth)
+        with _chunks(1):
+            b = _k.hull_bounds(*tables.arrays, tables.sat, tables.meta, tables.has_dist, lo, hi, depth)
         if np.isnan(b).any():
             raise CarveError("silhouettes do not intersect: no point is inside every silhouette")
         nlo, nhi = b[0::2], b[1::2]
@@ -303,10 +306,22 @@ def carve_grid(rig: Rig, silhouettes: Mapping[str, np.ndarray], grid: Grid) -> n
 
 def _carve(tables: _Tables, grid: Grid) -> np.ndarray:
     nz, ny, nx = grid.shape
-    return _k.carve_octree(
-        *tables.arrays, tables.sat, tables.meta, tables.has_dist,
-        np.asarray(grid.origin, np.float64), float(grid.voxel_size), nz, ny, nx, BLOCK, LEAF,
-    )
+    with _chunks(2):
+        return _k.carve_octree(
+            *tables.arrays, tables.sat, tables.meta, tables.has_dist,
+            np.asarray(grid.origin, np.float64), float(grid.voxel_size), nz, ny, nx, BLOCK, LEAF,
+        )
+
+
+@contextmanager
+def _chunks(n: int):
+    """Dynamic prange scheduling in chunks of ``n``: blocks differ a lot in work (empty vs
+    boundary), and a static split leaves a thread idle."""
+    old = numba.set_parallel_chunksize(n)
+    try:
+        yield
+    finally:
+        numba.set_parallel_chunksize(old)
 
 
 def clean_hull(occupancy: np.ndarray) -> tuple[np.ndarray, int, int]:

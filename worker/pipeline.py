@@ -281,14 +281,16 @@ def carve_stage(rig: Rig, silhouettes: dict[str, np.ndarray], p: Params):
 def skeleton_stages(hull, rig_up: np.ndarray, p: Params, progress: Progress, clock: _Clock,
                     warnings: list[str]) -> dict[str, Any]:
     """Field, curve skeleton and (for ``full`` jobs) the rigid skeleton of one hull."""
+    from worker.critical import critical_points
     from worker.field import repulsive_field
-    from worker.streamlines import skeleton_from_field
+    from worker.streamlines import trace_skeleton
 
     progress("field", 0.35)
     fld = repulsive_field(hull.occupancy, force_order=p.force_order)
     clock.lap("field")
     progress("skeleton", 0.6)
-    skel = skeleton_from_field(fld, hull.origin, hull.voxel_size)
+    crit = critical_points(fld.vectors, fld.inside)
+    skel = trace_skeleton(fld, crit, hull.origin, hull.voxel_size)
     clock.lap("skeleton")
     out: dict[str, Any] = {"curve_skeleton": skel.to_result()}
     if p.kind == "skeleton":

@@ -41,7 +41,7 @@ class SegmentParams:
     """Background subtraction settings.  Pixel sizes are for an image 1080 rows high and
     scale with the image's height (a 480-row image uses 4/9 of them).
 
-    threshold : Lab colour distance (after weighting) above which a pixel is foreground.
+    threshold : distance (see ``space``) above which a pixel is foreground.
     luminance_weight : weight of the lightness difference (shadows: < 1).
     open_px : opening kernel diameter (removes speckle); 0 = off.
     close_px : closing kernel diameter (bridges gaps, thin limbs); 0 = off.
@@ -50,9 +50,14 @@ class SegmentParams:
     keep_fraction : drop components smaller than this fraction of the largest.
     fill_holes : fill enclosed background (conservative for carving).
     blur_px : Gaussian pre-blur of frame and plate (compression noise); 0 = off.
+    space : "lab" (weighted CIE Lab distance) or "shadow" (Horprasert-style: brightness
+        ratio alpha = <I, E> / |E|^2 and chromaticity distortion |I - alpha E| / |E|, in
+        percent; a pixel whose alpha is in ``shadow_range`` counts only by its chroma, so
+        cast shadows and dimming vanish, at the cost of missing grey-on-grey subjects).
+    shadow_range : (lo, hi) brightness ratios treated as shading, for ``space="shadow"``.
     """
 
-    threshold: float = 14.0
+    threshold: float = 8.0
     luminance_weight: float = 0.35
     open_px: int = 5
     close_px: int = 15
@@ -61,6 +66,8 @@ class SegmentParams:
     keep_fraction: float = 0.05
     fill_holes: bool = True
     blur_px: int = 5
+    space: str = "shadow"
+    shadow_range: tuple[float, float] = (0.4, 1.2)
 
     def with_(self, **kw: Any) -> SegmentParams:
         return replace(self, **kw)
@@ -148,9 +155,33 @@ def foreground_distance(frame: np.ndarray, plate: np.ndarray,
     plate = _check_image(plate, "plate")
     if frame.shape != plate.shape:
         raise SegmentError(f"frame {frame.shape} and plate {plate.shape} differ in size")
+    if p.space == "shadow":
+        return _shadow_distance(_blur(frame, p.blur_px), _blur(plate, p.blur_px), p)
+    if p.space != "lab":
+        raise SegmentError(f"space must be 'lab' or 'shadow', got {p.space!r}")
     d = _lab(frame, p.blur_px) - _lab(plate, p.blur_px)
     d[..., 0] *= p.luminance_weight
     return np.sqrt((d * d).sum(-1))
+
+
+def _blur(img: np.ndarray, blur_px: int) -> np.ndarray:
+    k = _px(blur_px, img.shape[0])
+    f = img.astype(np.float32)
+    return cv2.GaussianBlur(f, (k | 1, k | 1), 0) if k > 1 else f
+
+
+def _shadow_distance(I: np.ndarray, E: np.ndarray, p: SegmentParams) -> np.ndarray:
+    """Chromaticity distortion (percent of |E|) plus a brightness term outside the shading
+    range (Horprasert et al. 1999, simplified)."""
+    ee = (E * E).sum(-1) + 1e-6
+    alpha = (I * E).sum(-1) / ee
+    norm = np.sqrt(ee) + 30.0  # dark pixels: noise dominates their chroma
+    cd = np.sqrt(((I - alpha[..., None] * E) ** 2).sum(-1)) / norm * 100.0
+    lo, hi = p.shadow_range
+    a = np.maximum(alpha, 1e-3)
+    outside = np.maximum(0.0, np.maximum(np.log(lo / a), np.log(a / hi)))
+    b = 100.0 * p.luminance_weight * outside
+    return np.sqrt(cd * cd + b * b).astype(np.float32)
 
 
 def _disk(d: int) -> np.ndarray:
