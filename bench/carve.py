@@ -38,33 +38,39 @@ def subject(pose: str):
 
 
 def median_ms(fn, repeats: int) -> tuple[float, float]:
-    ts = []
+    """(median wall ms, median process-CPU ms) of ``fn()`` over ``repeats`` calls."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        ts.append(time.perf_counter() - t)
-    ts = np.array(ts) * 1e3
-    return float(np.median(ts)), float(np.percentile(ts, 10))
+        cpu.append(time.process_time() - c)
+        wall.append(time.perf_counter() - t)
+    return float(np.median(wall)) * 1e3, float(np.median(cpu)) * 1e3
 
 
 def main() -> None:
+    import numba
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--pose", default="a_pose")
     args = ap.parse_args()
     (rig, sils), what = subject(args.pose)
     cams = rig.cameras
+    threads = numba.get_num_threads()
     print(f"subject: {what}; {len(cams)} cameras {cams[0].width}x{cams[0].height}; "
-          f"numba threads {_threads()}; "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cpus")
     carve.carve_hull(rig, sils, 64)  # compile / load the numba cache
-    for res in (64, 128, 256):
-        n = args.repeats if res < 256 else max(5, args.repeats // 3)
-        med, p10 = median_ms(lambda r=res: carve.carve_hull(rig, sils, r), n)
-        h = carve.carve_hull(rig, sils, res)
-        print(f"carve_hull res {res:4d}: median {med:7.2f} ms (p10 {p10:6.2f}) over {n}; "
-              f"grid {h.shape}, {int(h.occupancy.sum())} voxels, removed {h.removed_voxels}, "
-              f"filled {h.filled_voxels}")
+    for nt in sorted({threads, 1}, reverse=True):
+        numba.set_num_threads(nt)
+        for res in (64, 128, 256):
+            n = args.repeats if res < 256 else max(5, args.repeats // 3)
+            wall, cpu = median_ms(lambda r=res: carve.carve_hull(rig, sils, r), n)
+            h = carve.carve_hull(rig, sils, res)
+            print(f"threads {nt} carve_hull res {res:4d}: median wall {wall:7.2f} ms, "
+                  f"cpu {cpu:7.2f} ms over {n}; grid {h.shape}, {int(h.occupancy.sum())} voxels, "
+                  f"removed {h.removed_voxels}, filled {h.filled_voxels}")
+    numba.set_num_threads(threads)
     # per-stage split at 128
     res = 128
     s = carve._check_silhouettes(rig, sils)
@@ -75,29 +81,24 @@ def main() -> None:
     stages = {
         "tables": lambda: carve._tables(rig, s),
         "capture box": lambda: carve.capture_box(rig, tb),
-        "subject box": lambda: carve.subject_box(rig, tb, res),
+        "subject box (incl. capture)": lambda: carve.subject_box(rig, tb, res),
         "octree carve": lambda: carve._carve(tb, grid),
         "clean-up": lambda: carve.clean_hull(occ),
     }
-    split = {k: median_ms(f, args.repeats)[0] for k, f in stages.items()}
-    print("stages at 128 (median ms): " + ", ".join(f"{k} {v:.2f}" for k, v in split.items())
-          + " (subject box includes capture box)")
+    split = {k: median_ms(f, args.repeats) for k, f in stages.items()}
+    print(f"stages at 128, threads {threads} (median wall / cpu ms): "
+          + "; ".join(f"{k} {w:.2f} / {c:.2f}" for k, (w, c) in split.items()))
     grid64 = carve.hull_grid(rig, sils, 64)
 
     def naive():
         raw = naive_carve(rig, sils, grid64.origin, grid64.voxel_size, grid64.shape)
         naive_clean(raw)
 
-    nmed, _ = median_ms(naive, max(3, args.repeats // 5))
-    fmed, _ = median_ms(lambda: carve.carve_hull(rig, sils, 64), args.repeats)
-    print(f"naive res 64: median {nmed:.1f} ms vs fast {fmed:.2f} ms: {nmed / fmed:.0f}x")
+    nwall, _ = median_ms(naive, max(3, args.repeats // 5))
+    fwall, _ = median_ms(lambda: carve.carve_hull(rig, sils, 64), args.repeats)
+    print(f"naive res 64 (cv2.projectPoints per voxel + scipy clean-up, same grid): median "
+          f"{nwall:.1f} ms vs carve_hull {fwall:.2f} ms: {nwall / fwall:.0f}x")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
-
-
-def _threads() -> int:
-    import numba
-
-    return numba.get_num_threads()
 
 
 if __name__ == "__main__":

@@ -98,29 +98,41 @@ def pose2sim(frames_idx: list[int], refine: bool, grabcut: bool) -> None:
     for i, cam in enumerate(rig.cameras):
         t = time.perf_counter()
         raw = read_video(P2S / "videos" / f"cam0{i + 1}.mp4")
-        F = np.stack([S.fit_to_camera(f, cam) for f in raw])
+        # work at half resolution (4x faster on 2 shared cores); masks are upsampled
+        F = np.stack([cv2.resize(S.fit_to_camera(f, cam), (cam.width // 2, cam.height // 2),
+                                 interpolation=cv2.INTER_AREA) for f in raw])
         del raw
         plate = S.median_plate(F)
-        roi = S.volume_roi(cam, BOX_LO, BOX_HI, margin_px=10)
+        roi_full = S.volume_roi(cam, BOX_LO, BOX_HI, margin_px=10)
+        roi = cv2.resize(roi_full.astype(np.uint8), (F.shape[2], F.shape[1]),
+                         interpolation=cv2.INTER_NEAREST) > 0
         t_plate = time.perf_counter() - t
-        m0 = np.stack([S.segment_frame(f, plate, params, roi=roi) for f in F])
-        cover[cam.name] = float(m0.mean(axis=0)[roi].max())
+        step = 4  # every 4th frame for the plate re-estimate, plus the frames studied
+        sub = sorted(set(range(0, len(F), step)) | set(frames_idx))
+        m0 = {k: S.segment_frame(F[k], plate, params, roi=roi) for k in sub}
+        cover[cam.name] = float(np.mean([m0[k] for k in sub], axis=0)[roi].max())
         plate2 = plate
         if refine:
-            plate2 = S.refine_plate(F[::2], m0[::2], plate)
+            plate2 = S.refine_plate(F[sub], np.stack([m0[k] for k in sub]), plate)
+
+        def up(m, cam=cam):
+            return cv2.resize(m.astype(np.uint8), (cam.width, cam.height),
+                              interpolation=cv2.INTER_NEAREST) > 0
+
         variants = {}
         for f in frames_idx:
             med = m0[f]
             ref = S.segment_frame(F[f], plate2, params, roi=roi) if refine else med
             v = {"median": med, "refined": ref}
             if grabcut:
-                v["grabcut"] = S.grabcut_refine(F[f], ref, roi)
+                v["grabcut"] = S.grabcut_refine(F[f], ref, roi, scale=1.0)
+            v = {k: up(m) for k, m in v.items()}
             variants[f] = v
             chosen[f][cam.name] = {k: m for k, m in v.items()}
-            chosen[f][cam.name]["_frame"] = F[f]
-        plates[cam.name], rois[cam.name], masks_all[cam.name] = plate2, roi, m0
-        plate_tiles.append(label(small(np.hstack([plate, F[frames_idx[0]]]), 300), cam.name))
-        fg = [float(variants[f]["median"][roi].mean()) for f in frames_idx]
+            chosen[f][cam.name]["_frame"] = cv2.resize(F[f], (cam.width, cam.height))
+        plates[cam.name], rois[cam.name], masks_all[cam.name] = plate2, roi_full, m0
+        plate_tiles.append(label(small(np.hstack([plate, F[frames_idx[0]]]), 200), cam.name))
+        fg = [float(variants[f]["median"][roi_full].mean()) for f in frames_idx]
         print(f"  {cam.name}: {len(F)} frames {F.shape[2]}x{F.shape[1]}, plate {t_plate:.1f} s, "
               f"segment {time.perf_counter() - t - t_plate:.1f} s; median-plate fg fraction in ROI "
               f"{np.round(fg, 3).tolist()}")
@@ -139,7 +151,7 @@ def pose2sim(frames_idx: list[int], refine: bool, grabcut: bool) -> None:
             rows = []
             for variant in per_variant:
                 rows.append(np.hstack([label(small(overlay(chosen[f][n]["_frame"], chosen[f][n][variant],
-                                                           rois[n] if variant == "median" else None), 400),
+                                                           rois[n] if variant == "median" else None), 240),
                                              f"{n} {variant}") for n in rig.names]))
             cv2.imwrite(str(IMG / f"pose2sim_masks_f{f}.png"), np.vstack(rows))
             best = "grabcut" if "grabcut" in per_variant else "refined"

@@ -68,6 +68,7 @@ def measure(kind: str, workers: int, frames: list[dict], params: dict, job_fn: s
             cores: int) -> dict[str, Any]:
     threads = max(1, cores // workers)
     caps = {f"HULLSKEL_{v}": str(threads) for v in THREAD_ENV}
+    caps["NUMBA_CACHE_DIR"] = os.environ["NUMBA_CACHE_DIR"]
     os.environ.update(caps)
     cluster = client = None
     with tempfile.TemporaryDirectory(prefix="hullskel-bench-") as tmp:
@@ -120,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cores", type=int, default=len(os.sched_getaffinity(0)))
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
     args = ap.parse_args(argv)
+    # One Numba cache for every measurement: only the first one compiles (warm-up is untimed).
+    os.environ.setdefault("NUMBA_CACHE_DIR", str(Path(tempfile.gettempdir()) / "hullskel-bench-numba"))
 
     distinct = make_frames(max(1, args.distinct), args.cameras)
     frames = [distinct[i % len(distinct)] for i in range(args.frames)]

@@ -300,3 +300,13 @@ def test_distortion_bound_is_conservative_under_strong_distortion():
     # dilate so edges are ragged at the pixel level
     sils = {k: cv2.dilate(v.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) for k, v in sils.items()}
     assert_fast_equals_naive(rig, sils, 40)
+
+
+def test_parallel_and_serial_carves_agree(subject, monkeypatch):
+    rig, sils = subject
+    grid = hull_grid(rig, sils, 40)
+    serial = carve_grid(rig, sils, grid)
+    monkeypatch.setattr(carve, "PARALLEL_MIN_VOXELS", 0)
+    parallel = carve_grid(rig, sils, grid)
+    np.testing.assert_array_equal(serial, parallel)
+    assert_fast_equals_naive(rig, sils, 40)

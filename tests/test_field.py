@@ -28,6 +28,7 @@ def shapes():
         "tube": tube((12, 16, 11), (2, 2, 2), (8, 13, 9), 2.5),
         "touching": occ_touch,
         "voxel": np.pad(np.ones((1, 1, 1), bool), 2),
+        "margins": np.pad(random_blob((10, 9, 8), seed=5, fill=0.4), ((3, 1), (0, 4), (2, 2))),
     }
 
 

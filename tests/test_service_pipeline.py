@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import importlib
+import importlib.util
 import io
 import json
 from pathlib import Path
@@ -16,12 +16,9 @@ SAMPLE = Path(__file__).resolve().parents[1] / "worker" / "data" / "sample"
 
 
 def full_pipeline_available() -> bool:
-    wanted = {"worker.field": "repulsive_field", "worker.streamlines": "skeleton_from_field",
-              "worker.rigid": "rigid_skeleton", "worker.carve": "carve_hull"}
-    try:
-        return all(hasattr(importlib.import_module(m), n) for m, n in wanted.items())
-    except ImportError:
-        return False
+    """Every stage module ``worker.pipeline`` imports is there."""
+    return all(importlib.util.find_spec(m) is not None for m in (
+        "worker.carve", "worker.field", "worker.critical", "worker.streamlines", "worker.rigid"))
 
 
 def test_carve_job_and_volume(real_server, box_capture):

@@ -179,7 +179,15 @@ def human_case(pose: str, n_cameras: int, noisy: bool, seed: int = 0):
 @pytest.mark.skipif(not HAVE_BODIES, reason="worker.synthetic / worker.carve not available")
 @pytest.mark.parametrize(
     "pose,n_cameras,noisy,max_ends",
-    [("a_pose", 7, False, 7), ("a_pose", 4, True, 12), ("stand", 4, True, 14)],
+    # end-point bounds: what the skeleton gives now (5-7 clean, 5-12 with 4 noisy views
+    # where phantom volumes add branches), with a little slack
+    [
+        ("stand", 7, False, 7),
+        ("a_pose", 7, False, 6),
+        ("a_pose", 4, True, 9),
+        ("stand", 4, True, 8),
+        ("walk", 4, True, 14),
+    ],
 )
 def test_human_hull_skeleton(pose, n_cameras, noisy, max_ends):
     body, hull = human_case(pose, n_cameras, noisy)
@@ -192,3 +200,19 @@ def test_human_hull_skeleton(pose, n_cameras, noisy, max_ends):
     assert len(s.end_points()) <= max_ends
     again = curve_skeleton(hull.occupancy, hull.origin, hull.voxel_size)
     assert np.array_equal(s.nodes, again.nodes) and np.array_equal(s.edges, again.edges)
+
+
+@pytest.mark.skipif(not HAVE_BODIES, reason="worker.synthetic not available")
+def test_voxelized_body_skeleton():
+    from worker import synthetic as syn
+
+    body = syn.posed_body("t_pose", rng=1)
+    lo, hi = body.bounds()
+    occ, origin = syn.voxelize_body(body, float((hi - lo).max()) / 128)
+    vs = float((hi - lo).max()) / 128
+    s = curve_skeleton(occ, origin, vs)
+    assert s.n_components() == 1 and inside_share(s, occ) == 1.0
+    pts = s.points()
+    for j in EXTREMITIES:
+        assert np.linalg.norm(pts - body.joints[j], axis=1).min() < 100.0, j
+    assert 5 <= len(s.end_points()) <= 7

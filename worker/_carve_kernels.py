@@ -252,108 +252,149 @@ def _box_status(
 # --------------------------------------------------------------------------- octree carve
 
 
+@njit(cache=True)
+def _carve_block(
+    Ks: np.ndarray, dists: np.ndarray, Rs: np.ndarray, ts: np.ndarray, sizes: np.ndarray,
+    sat: np.ndarray, meta: np.ndarray, has_dist: np.ndarray,
+    origin: np.ndarray, vs: float, nz: int, ny: int, nx: int, block: int, leaf: int,
+    b: int, occ: np.ndarray, st: np.ndarray, masks: np.ndarray, mask: np.ndarray,
+) -> None:
+    """Carve block ``b`` of ``occ`` (see :func:`carve_octree`); st, masks, mask: scratch."""
+    C = Ks.shape[0]
+    gy = (ny + block - 1) // block
+    gx = (nx + block - 1) // block
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    bz0 = (b // (gy * gx)) * block
+    by0 = ((b // gx) % gy) * block
+    bx0 = (b % gx) * block
+    masks[0, :] = True
+    st[0, 0], st[0, 1] = bz0, min(bz0 + block, nz)
+    st[0, 2], st[0, 3] = by0, min(by0 + block, ny)
+    st[0, 4], st[0, 5] = bx0, min(bx0 + block, nx)
+    sp = 1
+    hint = 0
+    while sp > 0:
+        sp -= 1
+        z0, z1, y0, y1, x0, x1 = st[sp, 0], st[sp, 1], st[sp, 2], st[sp, 3], st[sp, 4], st[sp, 5]
+        for c in range(C):
+            mask[c] = masks[sp, c]
+        lx, ly, lz = ox + vs * x0, oy + vs * y0, oz + vs * z0
+        hx = ox + vs * (x1 - 1)
+        hy = oy + vs * (y1 - 1)
+        hz = oz + vs * (z1 - 1)
+        out = False
+        undecided = 0
+        for j in range(C):
+            # start with the camera that rejected last: neighbours share rejectors
+            c = (j + hint) % C
+            if not mask[c]:
+                continue
+            s = _box_status(Ks, dists, Rs, ts, sizes, sat, meta, c, has_dist[c],
+                            lx, ly, lz, hx, hy, hz)
+            if s == OUT:
+                out = True
+                hint = c
+                break
+            if s == IN:
+                mask[c] = False
+            else:
+                undecided += 1
+        if out:
+            continue
+        if undecided == 0:
+            for iz in range(z0, z1):
+                for iy in range(y0, y1):
+                    for ix in range(x0, x1):
+                        occ[iz, iy, ix] = True
+            continue
+        if z1 - z0 <= leaf and y1 - y0 <= leaf and x1 - x0 <= leaf:
+            for iz in range(z0, z1):
+                Z = oz + vs * iz
+                for iy in range(y0, y1):
+                    Y = oy + vs * iy
+                    for ix in range(x0, x1):
+                        X = ox + vs * ix
+                        inside = True
+                        for j in range(C):
+                            c = (j + hint) % C
+                            if mask[c] and not _point_in(
+                                Ks, dists, Rs, ts, sizes, sat, meta, c, X, Y, Z
+                            ):
+                                inside = False
+                                hint = c
+                                break
+                        if inside:
+                            occ[iz, iy, ix] = True
+            continue
+        zm = (z0 + z1 + 1) // 2 if z1 - z0 > 1 else z1
+        ym = (y0 + y1 + 1) // 2 if y1 - y0 > 1 else y1
+        xm = (x0 + x1 + 1) // 2 if x1 - x0 > 1 else x1
+        for k in range(8):
+            cz0, cz1 = (zm, z1) if k & 4 else (z0, zm)
+            cy0, cy1 = (ym, y1) if k & 2 else (y0, ym)
+            cx0, cx1 = (xm, x1) if k & 1 else (x0, xm)
+            if cz0 >= cz1 or cy0 >= cy1 or cx0 >= cx1:
+                continue
+            st[sp, 0], st[sp, 1], st[sp, 2], st[sp, 3], st[sp, 4], st[sp, 5] = (
+                cz0, cz1, cy0, cy1, cx0, cx1
+            )
+            for c in range(C):
+                masks[sp, c] = mask[c]
+            sp += 1
+
+
+_STACK = 8 * 24  # depth-first stack: 8 children a level, log2(block) levels
+
+
 @njit(cache=True, parallel=True)
 def carve_octree(
     Ks: np.ndarray, dists: np.ndarray, Rs: np.ndarray, ts: np.ndarray, sizes: np.ndarray,
     sat: np.ndarray, meta: np.ndarray, has_dist: np.ndarray,
     origin: np.ndarray, vs: float, nz: int, ny: int, nx: int, block: int, leaf: int,
+    order: np.ndarray,
 ) -> np.ndarray:
     """(nz, ny, nx) bool: voxel centres ``origin + vs * (ix, iy, iz)`` inside every silhouette.
 
-    Blocks of ``block``^3 voxels are carved in parallel, each by depth-first octree
+    Blocks of ``block``^3 voxels are carved in parallel (``order``, a permutation of the
+    block indices, sets which thread gets which block), each by depth-first octree
     subdivision: a cell is tested against the box spanned by its voxel centres; a camera
-    that sees the whole cell inside its foreground is dropped for the cell's children,
-    and cells of at most ``leaf`` voxels a side test their centres one by one.
+    that sees the whole cell inside its foreground is dropped for the cell's children, and
+    cells of at most ``leaf`` voxels a side test their centres one by one.
     """
     C = Ks.shape[0]
     occ = np.zeros((nz, ny, nx), np.bool_)
-    gz = (nz + block - 1) // block
-    gy = (ny + block - 1) // block
-    gx = (nx + block - 1) // block
-    nb = gz * gy * gx
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    for b in prange(nb):
-        bz0 = (b // (gy * gx)) * block
-        by0 = ((b // gx) % gy) * block
-        bx0 = (b % gx) * block
-        cap = 8 * 24
-        st = np.empty((cap, 6), np.int64)
-        masks = np.ones((cap, C), np.bool_)
+    for i in prange(order.shape[0]):
+        st = np.empty((_STACK, 6), np.int64)
+        masks = np.empty((_STACK, C), np.bool_)
         mask = np.empty(C, np.bool_)
-        st[0, 0], st[0, 1] = bz0, min(bz0 + block, nz)
-        st[0, 2], st[0, 3] = by0, min(by0 + block, ny)
-        st[0, 4], st[0, 5] = bx0, min(bx0 + block, nx)
-        sp = 1
-        while sp > 0:
-            sp -= 1
-            z0, z1, y0, y1, x0, x1 = st[sp, 0], st[sp, 1], st[sp, 2], st[sp, 3], st[sp, 4], st[sp, 5]
-            for c in range(C):
-                mask[c] = masks[sp, c]
-            lx, ly, lz = ox + vs * x0, oy + vs * y0, oz + vs * z0
-            hx = ox + vs * (x1 - 1)
-            hy = oy + vs * (y1 - 1)
-            hz = oz + vs * (z1 - 1)
-            out = False
-            undecided = 0
-            for c in range(C):
-                if not mask[c]:
-                    continue
-                s = _box_status(Ks, dists, Rs, ts, sizes, sat, meta, c, has_dist[c],
-                                lx, ly, lz, hx, hy, hz)
-                if s == OUT:
-                    out = True
-                    break
-                if s == IN:
-                    mask[c] = False
-                else:
-                    undecided += 1
-            if out:
-                continue
-            if undecided == 0:
-                for iz in range(z0, z1):
-                    for iy in range(y0, y1):
-                        for ix in range(x0, x1):
-                            occ[iz, iy, ix] = True
-                continue
-            if z1 - z0 <= leaf and y1 - y0 <= leaf and x1 - x0 <= leaf:
-                for iz in range(z0, z1):
-                    Z = oz + vs * iz
-                    for iy in range(y0, y1):
-                        Y = oy + vs * iy
-                        for ix in range(x0, x1):
-                            X = ox + vs * ix
-                            inside = True
-                            for c in range(C):
-                                if mask[c] and not _point_in(
-                                    Ks, dists, Rs, ts, sizes, sat, meta, c, X, Y, Z
-                                ):
-                                    inside = False
-                                    break
-                            if inside:
-                                occ[iz, iy, ix] = True
-                continue
-            zm = (z0 + z1 + 1) // 2 if z1 - z0 > 1 else z1
-            ym = (y0 + y1 + 1) // 2 if y1 - y0 > 1 else y1
-            xm = (x0 + x1 + 1) // 2 if x1 - x0 > 1 else x1
-            for k in range(8):
-                cz0, cz1 = (zm, z1) if k & 4 else (z0, zm)
-                cy0, cy1 = (ym, y1) if k & 2 else (y0, ym)
-                cx0, cx1 = (xm, x1) if k & 1 else (x0, xm)
-                if cz0 >= cz1 or cy0 >= cy1 or cx0 >= cx1:
-                    continue
-                st[sp, 0], st[sp, 1], st[sp, 2], st[sp, 3], st[sp, 4], st[sp, 5] = (
-                    cz0, cz1, cy0, cy1, cx0, cx1
-                )
-                for c in range(C):
-                    masks[sp, c] = mask[c]
-                sp += 1
+        _carve_block(Ks, dists, Rs, ts, sizes, sat, meta, has_dist, origin, vs, nz, ny, nx,
+                     block, leaf, order[i], occ, st, masks, mask)
+    return occ
+
+
+@njit(cache=True)
+def carve_octree_serial(
+    Ks: np.ndarray, dists: np.ndarray, Rs: np.ndarray, ts: np.ndarray, sizes: np.ndarray,
+    sat: np.ndarray, meta: np.ndarray, has_dist: np.ndarray,
+    origin: np.ndarray, vs: float, nz: int, ny: int, nx: int, block: int, leaf: int,
+) -> np.ndarray:
+    """:func:`carve_octree` on one thread, blocks in index order (no parallel start-up)."""
+    C = Ks.shape[0]
+    occ = np.zeros((nz, ny, nx), np.bool_)
+    nb = ((nz + block - 1) // block) * ((ny + block - 1) // block) * ((nx + block - 1) // block)
+    st = np.empty((_STACK, 6), np.int64)
+    masks = np.empty((_STACK, C), np.bool_)
+    mask = np.empty(C, np.bool_)
+    for b in range(nb):
+        _carve_block(Ks, dists, Rs, ts, sizes, sat, meta, has_dist, origin, vs, nz, ny, nx,
+                     block, leaf, b, occ, st, masks, mask)
     return occ
 
 
 # --------------------------------------------------------------------------- bounding box
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def hull_bounds(
     Ks: np.ndarray, dists: np.ndarray, Rs: np.ndarray, ts: np.ndarray, sizes: np.ndarray,
     sat: np.ndarray, meta: np.ndarray, has_dist: np.ndarray,
@@ -361,14 +402,15 @@ def hull_bounds(
 ) -> np.ndarray:
     """Conservative bounds [xmin, xmax, ymin, ymax, zmin, zmax] of the hull inside box [lo, hi].
 
-    One branch-and-bound per bound (6 in parallel): depth-first over the octree of the
+    One branch-and-bound per bound (serial: ~1 ms, below what a parallel start costs on a
+    busy machine): depth-first over the octree of the
     box, most promising child first, pruning cells that cannot beat the bound found so
     far and cells outside some silhouette.  A cell all inside every silhouette, or of
     depth ``depth`` and not excluded, sets the bound to its face.  NaN: empty hull.
     """
     C = Ks.shape[0]
     res = np.full(6, np.nan)
-    for k in prange(6):
+    for k in range(6):
         axis = k // 2
         maximise = k % 2 == 1
         best = -math.inf  # objective: hi[axis] when maximising, -lo[axis] otherwise

@@ -196,8 +196,8 @@ def mark(owner, owner_index, points, pid):
 
 
 @njit(cache=True)
-def divergence_minima(divergence: np.ndarray, inside: np.ndarray) -> np.ndarray:
-    """Strict-or-equal 26-neighbourhood local minima of negative divergence.
+def divergence_minima(divergence: np.ndarray, inside: np.ndarray, below: float) -> np.ndarray:
+    """26-neighbourhood local minima (ties count) of the divergence below ``below``.
 
     Only voxels whose 26 neighbours are all inside count (the divergence is defined
     there).  Returns ``(K, 3)`` int64 ``(iz, iy, ix)``, C order.
@@ -208,7 +208,7 @@ def divergence_minima(divergence: np.ndarray, inside: np.ndarray) -> np.ndarray:
         for y in range(1, ny - 1):
             for x in range(1, nx - 1):
                 d = divergence[z, y, x]
-                if not d < 0.0:
+                if not d < below:
                     continue
                 ok = True
                 for a in range(-1, 2):
@@ -287,3 +287,64 @@ def bridge_path(inside: np.ndarray, label: np.ndarray) -> np.ndarray:
         out[k, 2] = j % nx
         j = parent[j]
     return out
+
+
+@njit(cache=True)
+def decimate_indices(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Indices of polyline points kept at least ``spacing`` apart; both ends kept.
+
+    The last interior point is dropped when it sits within half a spacing of the end.
+    """
+    m = points.shape[0]
+    keep = np.empty(m, dtype=np.int64)
+    if m <= 2 or spacing <= 0:
+        for i in range(m):
+            keep[i] = i
+        return keep
+    keep[0] = 0
+    n = 1
+    s2 = spacing * spacing
+    for i in range(1, m - 1):
+        j = keep[n - 1]
+        d = 0.0
+        for c in range(3):
+            d += (points[i, c] - points[j, c]) ** 2
+        if d >= s2:
+            keep[n] = i
+            n += 1
+    j = keep[n - 1]
+    d = 0.0
+    for c in range(3):
+        d += (points[m - 1, c] - points[j, c]) ** 2
+    if n > 1 and d < 0.25 * s2:
+        n -= 1
+    keep[n] = m - 1
+    return keep[: n + 1].copy()
+
+
+@njit(cache=True, parallel=False)
+def nearest_distance(points: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """Distance from each of ``points`` (M, 3) to the nearest of ``others`` (C, 3)."""
+    out = np.full(points.shape[0], np.inf)
+    for i in range(points.shape[0]):
+        best = np.inf
+        for j in range(others.shape[0]):
+            d = 0.0
+            for c in range(3):
+                d += (points[i, c] - others[j, c]) ** 2
+            if d < best:
+                best = d
+        out[i] = np.sqrt(best)
+    return out
+
+
+@njit(cache=True)
+def polyline_length(points: np.ndarray) -> float:
+    """Length of a polyline (M, 3), voxels."""
+    total = 0.0
+    for i in range(1, points.shape[0]):
+        d = 0.0
+        for c in range(3):
+            d += (points[i, c] - points[i - 1, c]) ** 2
+        total += np.sqrt(d)
+    return total

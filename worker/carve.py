@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import cv2
@@ -44,6 +43,9 @@ MARGIN = 2  # empty voxels around the subject box on every side
 BLOCK = 16  # voxels a side of the blocks carved in parallel
 LEAF = 4  # cells at most this many voxels a side test every centre (a cell test costs ~4 point tests)
 MAX_RESOLUTION = 1024
+# Grids smaller than this carve on one thread: below it (128 is ~0.5 M voxels) the work is
+# a few ms, and on a busy 2-core machine a parallel region's start and barrier cost more.
+PARALLEL_MIN_VOXELS = 2_000_000
 _MAX_POLY_CAMERAS = 12  # the capture box from a subset of cameras is still a valid bound
 
 
@@ -249,8 +251,7 @@ def subject_box(rig: Rig, tables: _Tables, resolution: int) -> tuple[np.ndarray,
     # leaf cells about one voxel: the bound is then within a voxel of tight (MARGIN covers it)
     depth = int(math.ceil(math.log2(resolution)))
     for _ in range(3):
-        with _chunks(1):
-            b = _k.hull_bounds(*tables.arrays, tables.sat, tables.meta, tables.has_dist, lo, hi, depth)
+        b = _k.hull_bounds(*tables.arrays, tables.sat, tables.meta, tables.has_dist, lo, hi, depth)
         if np.isnan(b).any():
             raise CarveError("silhouettes do not intersect: no point is inside every silhouette")
         nlo, nhi = b[0::2], b[1::2]
@@ -306,22 +307,20 @@ def carve_grid(rig: Rig, silhouettes: Mapping[str, np.ndarray], grid: Grid) -> n
 
 def _carve(tables: _Tables, grid: Grid) -> np.ndarray:
     nz, ny, nx = grid.shape
-    with _chunks(2):
-        return _k.carve_octree(
-            *tables.arrays, tables.sat, tables.meta, tables.has_dist,
-            np.asarray(grid.origin, np.float64), float(grid.voxel_size), nz, ny, nx, BLOCK, LEAF,
-        )
-
-
-@contextmanager
-def _chunks(n: int):
-    """Dynamic prange scheduling in chunks of ``n``: blocks differ a lot in work (empty vs
-    boundary), and a static split leaves a thread idle."""
-    old = numba.set_parallel_chunksize(n)
-    try:
-        yield
-    finally:
-        numba.set_parallel_chunksize(old)
+    args = (*tables.arrays, tables.sat, tables.meta, tables.has_dist,
+            np.asarray(grid.origin, np.float64), float(grid.voxel_size), nz, ny, nx, BLOCK, LEAF)
+    T = numba.get_num_threads()
+    if T == 1 or nz * ny * nx < PARALLEL_MIN_VOXELS:
+        return _k.carve_octree_serial(*args)
+    gz, gy, gx = (-(-n // BLOCK) for n in grid.shape)
+    # prange gives each thread one contiguous run of its range: deal rows of blocks (all
+    # x at one (z, y)) round-robin so each thread gets empty and boundary blocks alike,
+    # and no two threads write the same cache lines of the occupancy
+    rows = np.arange(gz * gy)
+    order = np.concatenate(
+        [(rows[rows % T == r][:, None] * gx + np.arange(gx)).ravel() for r in range(T)]
+    ).astype(np.int64)
+    return _k.carve_octree(*args, order)
 
 
 def clean_hull(occupancy: np.ndarray) -> tuple[np.ndarray, int, int]:

@@ -233,16 +233,23 @@ def repulsive_field(
         raise ValueError(f"occupancy must be 3-D, got shape {occ.shape}")
     if force_order < 1:
         raise ValueError(f"force_order must be >= 1, got {force_order}")
+    # the field lives on the object's bounding box only: the carve's empty margins
+    # would grow the padded FFT box for nothing
+    box = _bounding_box(occ)
+    sub = occ[box]
     if method == "auto":
-        method = choose_method(occ)
+        method = choose_method(sub)
     if method == "fft":
-        fx, fy, fz = fft_raw_field(occ, force_order, dtype)
-        vectors = normalise_masked(fx, fy, fz, occ)
+        fx, fy, fz = fft_raw_field(sub, force_order, dtype)
+        vec_sub = normalise_masked(fx, fy, fz, sub)
     elif method == "direct":
-        vectors = direct_unit_field(occ, force_order)
+        vec_sub = direct_unit_field(sub, force_order)
     else:
         raise ValueError(f"method must be 'auto', 'fft' or 'direct', got {method!r}")
-    charges = np.argwhere(charge_layer(occ))[:, ::-1] - 1
+    vectors = np.zeros(occ.shape + (3,), dtype=np.float32)
+    vectors[box] = vec_sub
+    lo = np.array([sl.start for sl in box[::-1]], dtype=np.int64)  # (x0, y0, z0)
+    charges = np.argwhere(charge_layer(sub))[:, ::-1] - 1 + lo
     return Field(
         vectors=vectors,
         divergence=unit_divergence(vectors, occ),
@@ -251,3 +258,13 @@ def repulsive_field(
         force_order=int(force_order),
         method=method,
     )
+
+
+def _bounding_box(occ: np.ndarray) -> tuple[slice, slice, slice]:
+    """Slices of the smallest box holding every object voxel (the whole grid if empty)."""
+    out = []
+    for axis in range(3):
+        other = tuple(a for a in range(3) if a != axis)
+        hit = np.flatnonzero(occ.any(axis=other))
+        out.append(slice(int(hit[0]), int(hit[-1]) + 1) if len(hit) else slice(0, occ.shape[axis]))
+    return tuple(out)

@@ -238,11 +238,16 @@ def preview_image(rig: Rig, silhouettes: Mapping[str, np.ndarray] | None,
     panel = _views_panel(rig, joints, bones, curves, pts, voxel, panel_size)
     canvas[y : y + panel_size, : panel.shape[1]] = panel
     # header: title + legend
-    _label(canvas, title or "hullskel preview", (8, 19), 0.55)
-    x0 = max(W - 430, 260)
+    title = title or "hullskel preview"
+    _label(canvas, title, (8, 19), 0.55)
+    x0 = max(W - 430, cv2.getTextSize(title, _FONT, 0.55, 1)[0][0] + 24)
+    if x0 + 430 > W:  # no room beside the title: the legend goes on the bottom line
+        x0, y_leg = max(W - 430, 0), H - 12
+    else:
+        y_leg = 14
     for text, col in (("left", LEFT), ("right", RIGHT), ("spine", CENTRE), ("curve skeleton", CURVE)):
-        cv2.line(canvas, (x0, 14), (x0 + 22, 14), col, 3)
-        _label(canvas, text, (x0 + 28, 19), 0.5)
+        cv2.line(canvas, (x0, y_leg), (x0 + 22, y_leg), col, 3)
+        _label(canvas, text, (x0 + 28, y_leg + 5), 0.5)
         x0 += 40 + 10 * len(text)
     if result:
         vol = result.get("volume") or {}

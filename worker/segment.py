@@ -2,8 +2,10 @@
 
 For rigs that have no segmentation of their own: each camera gives colour frames and one
 background plate (the empty scene).  A pixel is foreground when its colour differs from the
-plate's by more than a threshold, measured in CIE Lab with the lightness difference
-down-weighted, because a cast shadow changes lightness much more than chroma.  Morphology
+plate's by more than a threshold, measured so that a cast shadow (darker than the plate by
+a bounded factor, same chromaticity) does not count: by default the chromaticity
+distortion of Horprasert et al. (``space="shadow"``), else a CIE Lab distance with the
+lightness difference down-weighted (``space="lab"``).  Morphology
 removes speckle and closes gaps, small components are dropped and holes filled.
 
 The visual hull is an intersection: a pixel wrongly marked background in one view cuts the
@@ -170,13 +172,13 @@ def _blur(img: np.ndarray, blur_px: int) -> np.ndarray:
     return cv2.GaussianBlur(f, (k | 1, k | 1), 0) if k > 1 else f
 
 
-def _shadow_distance(I: np.ndarray, E: np.ndarray, p: SegmentParams) -> np.ndarray:
-    """Chromaticity distortion (percent of |E|) plus a brightness term outside the shading
+def _shadow_distance(img: np.ndarray, bg: np.ndarray, p: SegmentParams) -> np.ndarray:
+    """Chromaticity distortion (percent of |bg|) plus a brightness term outside the shading
     range (Horprasert et al. 1999, simplified)."""
-    ee = (E * E).sum(-1) + 1e-6
-    alpha = (I * E).sum(-1) / ee
+    ee = (bg * bg).sum(-1) + 1e-6
+    alpha = (img * bg).sum(-1) / ee
     norm = np.sqrt(ee) + 30.0  # dark pixels: noise dominates their chroma
-    cd = np.sqrt(((I - alpha[..., None] * E) ** 2).sum(-1)) / norm * 100.0
+    cd = np.sqrt(((img - alpha[..., None] * bg) ** 2).sum(-1)) / norm * 100.0
     lo, hi = p.shadow_range
     a = np.maximum(alpha, 1e-3)
     outside = np.maximum(0.0, np.maximum(np.log(lo / a), np.log(a / hi)))

@@ -25,8 +25,11 @@ from worker._trace_kernels import (
     END_SKELETON,
     END_STALL,
     bridge_path,
+    decimate_indices,
     divergence_minima,
     mark,
+    nearest_distance,
+    polyline_length,
     trace,
 )
 from worker.critical import ATTRACTING, SADDLE, CriticalPoints, critical_points
@@ -62,6 +65,9 @@ class TraceParams:
         Leaf edges whose free end lies within ``prune_factor`` times the inscribed-ball
         radius at their other end are dropped too (they add no shape: a sphere's
         skeleton is its centre, not a radius).
+    exit_prune_length : float
+        Leaf edges that end where their streamline left the object are dropped when
+        shorter than this.
     spacing : float
         Output polylines keep points at least this far apart (ends always kept).
     max_steps : int
@@ -76,8 +82,9 @@ class TraceParams:
     min_seeds: int = 10
     seed_divergence: float = -1.5
     seed_skip: float = 2.0
-    prune_length: float = 4.0
-    prune_factor: float = 1.0
+    prune_length: float = 6.0
+    prune_factor: float = 1.5
+    exit_prune_length: float = 12.0
     spacing: float = 1.0
     max_steps: int = 4000
 
@@ -161,6 +168,7 @@ class _Graph:
 
     pos: list[np.ndarray]
     edges: dict[int, tuple[int, int, np.ndarray]]
+    exits: set[int] = field(default_factory=set)  # free ends where a trace left the object
 
     def degree(self) -> dict[int, int]:
         deg = {i: 0 for i in range(len(self.pos))}
@@ -183,9 +191,8 @@ def level2_seeds(fld: Field, params: TraceParams) -> np.ndarray:
 
     Returns ``(S, 3)`` float64 voxel-space points, most negative divergence first.
     """
-    idx = divergence_minima(fld.divergence, fld.inside)
+    idx = divergence_minima(fld.divergence, fld.inside, float(params.seed_divergence))
     div = fld.divergence[idx[:, 0], idx[:, 1], idx[:, 2]]
-    idx, div = idx[div < params.seed_divergence], div[div < params.seed_divergence]
     if idx.shape[0] == 0:
         return np.zeros((0, 3))
     order = np.argsort(div, kind="stable")
@@ -197,21 +204,12 @@ def level2_seeds(fld: Field, params: TraceParams) -> np.ndarray:
 
 
 def _polyline_length(p: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+    return float(polyline_length(np.ascontiguousarray(p, dtype=np.float64)))
 
 
 def _decimate(p: np.ndarray, spacing: float) -> np.ndarray:
     """Keep points at least ``spacing`` apart along the polyline; both ends kept."""
-    if len(p) <= 2 or spacing <= 0:
-        return p
-    keep = [0]
-    for i in range(1, len(p) - 1):
-        if np.linalg.norm(p[i] - p[keep[-1]]) >= spacing:
-            keep.append(i)
-    if len(keep) > 1 and np.linalg.norm(p[-1] - p[keep[-1]]) < 0.5 * spacing:
-        keep.pop()
-    keep.append(len(p) - 1)
-    return p[keep]
+    return p[decimate_indices(np.ascontiguousarray(p), float(spacing))]
 
 
 def _run_traces(fld: Field, crit: CriticalPoints, params: TraceParams):
@@ -337,7 +335,7 @@ def _build_graph(traces, cpos: np.ndarray) -> _Graph:
             return point_key(ref, index)
         if len(pts) == 1:
             return traces[pid][0], pts[0]
-        return ("e", pid), pts[-1]
+        return ("e", pid, kind), pts[-1]
 
     edges: dict[int, tuple[int, int, np.ndarray]] = {}
     for pid, (start, pts, kind, ref, index) in enumerate(traces):
@@ -358,25 +356,31 @@ def _build_graph(traces, cpos: np.ndarray) -> _Graph:
             if len(seg) >= 2 and not (prev == b and _polyline_length(seg) < 2.0):
                 edges[len(edges)] = (prev, b, seg)
             prev = b
-    return _Graph(pos=pos, edges=edges)
+    exits = {n for k, n in keys.items() if k[0] == "e" and k[2] == END_EXIT}
+    return _Graph(pos=pos, edges=edges, exits=exits)
 
 
 def _prune_and_merge(
-    g: _Graph, charges: np.ndarray, prune_length: float, prune_factor: float
+    g: _Graph,
+    charges: np.ndarray,
+    prune_length: float,
+    prune_factor: float,
+    exit_prune_length: float = 0.0,
+    twin_distance: float = 2.0,
 ) -> None:
     """Drop spurs, then merge chains through degree-2 nodes, until nothing changes.
 
     A leaf edge is a spur when it is shorter than ``prune_length`` or its free end lies
     inside ``prune_factor`` x the inscribed ball at its other end (the radius is the
     distance to the nearest charge less half a voxel).  The last edge of a graph is
-    judged from its wider end, and a blob is left as a single node.
+    judged from its wider end, and a blob is left as a single node.  Of two leaves
+    ending within ``twin_distance`` of each other the shorter goes.
     """
     radius: dict[int, float] = {}
 
     def ball(n: int) -> float:
         if n not in radius:
-            d = np.linalg.norm(charges - g.pos[n][None, :], axis=1).min() if len(charges) else 0
-            radius[n] = float(d) - 0.5
+            radius[n] = float(_radii(g.pos[n][None, :], charges)[0])
         return radius[n]
 
     changed = True
@@ -398,14 +402,43 @@ def _prune_and_merge(
                 hub, leaf = (b, a) if deg[a] == 1 else (a, b)
                 if deg[hub] < 3:
                     continue
-            short = _polyline_length(pts) < prune_length and deg[hub] >= 3
+            length = _polyline_length(pts)
+            short = length < prune_length and deg[hub] >= 3
+            # a streamline that ran out through the surface found no sink: on noisy
+            # hulls these are phantom-volume spurs, kept only when long
+            short |= leaf in g.exits and length < exit_prune_length and deg[hub] >= 3
             inside_ball = np.linalg.norm(g.pos[leaf] - g.pos[hub]) <= prune_factor * ball(hub)
             if short or inside_ball:
                 del g.edges[e]
                 deg[a] -= 1
                 deg[b] -= 1
                 changed = True
+        changed |= _drop_twin_leaves(g, twin_distance)
         changed |= _merge_degree2(g)
+
+
+def _drop_twin_leaves(g: _Graph, distance: float) -> bool:
+    """Of two leaf edges whose free ends are within ``distance``, drop the shorter.
+
+    Two streamlines that end side by side (noisy hulls) mark one extremity, not two.
+    """
+    deg = g.degree()
+    leaves = []  # (edge, free end node, length)
+    for e, (a, b, pts) in sorted(g.edges.items()):
+        if a != b and (deg[a] == 1) != (deg[b] == 1):
+            leaves.append((e, a if deg[a] == 1 else b, _polyline_length(pts)))
+    dropped = False
+    gone: set[int] = set()
+    for i, (e1, n1, l1) in enumerate(leaves):
+        for e2, n2, l2 in leaves[i + 1 :]:
+            if e1 in gone or e2 in gone:
+                continue
+            if np.linalg.norm(g.pos[n1] - g.pos[n2]) < distance:
+                e = e1 if (l1, e1) < (l2, e2) else e2
+                del g.edges[e]
+                gone.add(e)
+                dropped = True
+    return dropped
 
 
 def _components(g: _Graph) -> list[list[int]]:
@@ -454,19 +487,29 @@ def _bridge_components(g: _Graph, inside: np.ndarray) -> None:
         if len(comps) < 2:
             return
         comp_of = {n: k for k, c in enumerate(comps) for n in c}
-        label = np.full(shape, -1, dtype=np.int32)
-        where: dict[tuple[int, int, int], tuple[int, int]] = {}
-        for e, (a, _, pts) in sorted(g.edges.items()):
-            vox = np.clip(np.floor(pts + 0.5).astype(np.int64), 0, hi)
-            for i, (x, y, z) in enumerate(vox):
-                if label[z, y, x] < 0 and inside[z, y, x]:
-                    label[z, y, x] = comp_of[a]
-                    where[(z, y, x)] = (e, i)
-        path = bridge_path(inside, label)
+        items = sorted(g.edges.items())
+        pts = np.concatenate([p for _, (_, _, p) in items])
+        edge_id = np.concatenate([np.full(len(p), e) for e, (_, _, p) in items])
+        point_id = np.concatenate([np.arange(len(p)) for _, (_, _, p) in items])
+        comp = np.concatenate([np.full(len(p), comp_of[a]) for _, (a, _, p) in items])
+        vox = np.clip(np.floor(pts + 0.5).astype(np.int64), 0, hi)
+        flat = np.ravel_multi_index((vox[:, 2], vox[:, 1], vox[:, 0]), shape)
+        ok = inside.ravel()[flat]
+        flat, first = np.unique(flat[ok], return_index=True)  # the first claim wins
+        owner = np.flatnonzero(ok)[first]
+        label = np.full(inside.size, -1, dtype=np.int32)
+        label[flat] = comp[owner]
+        path = bridge_path(inside, label.reshape(shape))
         if len(path) == 0:
             return  # no inside path (cannot happen for one connected volume)
-        e0, i0 = where[tuple(int(v) for v in path[0])]
-        e1, i1 = where[tuple(int(v) for v in path[-1])]
+        lookup = dict(zip(flat.tolist(), owner.tolist(), strict=True))
+
+        def at(v: np.ndarray) -> tuple[int, int]:
+            k = lookup[int(np.ravel_multi_index(tuple(v), shape))]
+            return int(edge_id[k]), int(point_id[k])
+
+        e0, i0 = at(path[0])
+        e1, i1 = at(path[-1])
         n1 = _split_edge(g, e1, i1)
         n0 = _split_edge(g, e0, i0) if e0 != e1 else n1
         line = np.vstack([g.pos[n0][None], path[1:-1, ::-1].astype(np.float64), g.pos[n1][None]])
@@ -477,9 +520,7 @@ def _radii(pts: np.ndarray, charges: np.ndarray) -> np.ndarray:
     """Inscribed-ball radius (voxels) at each point: nearest charge less half a voxel."""
     if len(charges) == 0:
         return np.zeros(len(pts))
-    return np.sqrt(
-        np.min(((pts[:, None, :] - charges[None, :, :]) ** 2).sum(axis=2), axis=1)
-    ) - 0.5
+    return nearest_distance(np.ascontiguousarray(pts, dtype=np.float64), charges) - 0.5
 
 
 def _covered_by_one_ball(pts: np.ndarray, charges: np.ndarray, factor: float) -> bool:
@@ -549,15 +590,15 @@ def trace_skeleton(
     traces, cpos = _run_traces(fld, crit, params)
     g = _build_graph(traces, cpos)
     charges = fld.charges.astype(np.float64)
-    _prune_and_merge(g, charges, params.prune_length, params.prune_factor)
+    prune = (params.prune_length, params.prune_factor, params.exit_prune_length)
+    _prune_and_merge(g, charges, *prune)
     if len(_components(g)) > 1:
         _bridge_components(g, fld.inside)
-        _prune_and_merge(g, charges, params.prune_length, params.prune_factor)
+        _prune_and_merge(g, charges, *prune)
     used = sorted({n for a, b, _ in g.edges.values() for n in (a, b)})
     if not used and g.pos:
         # a blob: the skeleton is its most interior node
-        radii = [np.linalg.norm(charges - p[None], axis=1).min() for p in g.pos]
-        used = [int(np.argmax(radii))]
+        used = [int(np.argmax(_radii(np.array(g.pos), charges)))]
     remap = {n: i for i, n in enumerate(used)}
     nodes_v = np.array([g.pos[n] for n in used], dtype=np.float64).reshape(-1, 3)
     items = sorted(g.edges.items())
