@@ -1,4 +1,4 @@
-"""Real-data trial of worker.segment + worker.calibration (writes docs/img/*.png, prints numbers).
+"""Real-data trial of worker.segment + worker.calibration (writes out/ecosystem/*.png, prints numbers).
 
 1. Pose2Sim demo (4 synced portrait cameras, 100 frames, no masks, no background plate):
    plate = per-pixel temporal median; silhouettes by background subtraction inside the
@@ -32,7 +32,7 @@ from worker.preview import preview_png  # noqa: E402
 DATA = ROOT.parent / "shared" / "data"
 P2S = DATA / "pose2sim_demo_singleperson"
 DAVID = DATA / "eth_david_statue_sfs"
-IMG = ROOT / "docs" / "img"
+IMG = ROOT / "out" / "ecosystem"  # not committed: the footage is internal-only
 HEAD = np.array([-910.0, 380.0, 1440.0])  # mm, SOURCE.txt triangulation at frame 50
 # capture volume: the treadmill area around the subject (a generous 2.2 m x 2.2 m x 2.2 m)
 BOX_LO = np.array([HEAD[0] - 1100, HEAD[1] - 1100, -50.0])

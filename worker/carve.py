@@ -7,15 +7,17 @@ The pipeline (ALGORITHM.md section 1):
    Without distortion this is the intersection of pyramids (4 planes per camera), a
    convex polytope whose bounding box is found exactly by enumerating its vertices.  With
    distortion each 2-D box is first mapped to normalised camera coordinates (its border is
-   undistorted, then the box is widened by 1 %), which can only enlarge the volume.
+   undistorted, then the box is widened by 2 %), which can only enlarge the volume.
 3. Subject box: a conservative coarse carve of the capture volume, done as one
    branch-and-bound per face of the box (octree cells, summed-area tables, interval bounds
    on the distortion), gives the bounding box of the hull itself.  Stray foreground
    pixels that inflate the 2-D boxes therefore do not inflate the grid.
 4. Grid: ``resolution`` voxels along the box's longest side, cubic voxels, plus a
    ``MARGIN``-voxel empty margin on every side.
-5. Fine carve: coarse-to-fine octree over the grid in parallel blocks; a cell is decided
-   at once when provably all in or all out, cells of a few voxels test each centre.
+5. Fine carve: coarse-to-fine octree over blocks of the grid (blocks in parallel for
+   large grids); a cell is decided at once when provably all in or all out for a camera
+   (summed-area table over a conservative bound of its image), cameras that see a cell
+   all in are skipped for its children, and cells of a few voxels test each centre.
 6. Clean-up: keep the largest 26-connected component, fill enclosed (6-connected)
    cavities.
 
@@ -40,7 +42,7 @@ from worker import _carve_kernels as _k
 from worker.camera import Rig, camera_arrays
 
 MARGIN = 2  # empty voxels around the subject box on every side
-BLOCK = 16  # voxels a side of the blocks carved in parallel
+BLOCK = 16  # voxels a side of the octree roots (the unit of parallel work)
 LEAF = 4  # cells at most this many voxels a side test every centre (a cell test costs ~4 point tests)
 MAX_RESOLUTION = 1024
 # Grids smaller than this carve on one thread: below it (128 is ~0.5 M voxels) the work is

@@ -132,3 +132,43 @@ def foot_direction(occupancy: np.ndarray, origin: np.ndarray, voxel_size: float,
         return np.zeros(3)
     c = rel[keep].mean(axis=0)
     return c - (c @ axis) * axis
+
+
+def _voxels_near(occupancy: np.ndarray, origin: np.ndarray, voxel_size: float,
+                 centre: np.ndarray, radius: float) -> np.ndarray:
+    """World centres ``(K, 3)`` of the occupied voxels in the cube of half-side ``radius``."""
+    lo = np.floor((centre - radius - origin) / voxel_size).astype(int)
+    hi = np.ceil((centre + radius - origin) / voxel_size).astype(int) + 1
+    shape = np.array(occupancy.shape[::-1])  # (nx, ny, nz)
+    lo = np.clip(lo, 0, shape)
+    hi = np.clip(hi, 0, shape)
+    sub = occupancy[lo[2]:hi[2], lo[1]:hi[1], lo[0]:hi[0]]
+    iz, iy, ix = np.nonzero(sub)
+    return origin + voxel_size * np.column_stack([ix + lo[0], iy + lo[1], iz + lo[2]])
+
+
+def chest_lateral(occupancy: np.ndarray, origin: np.ndarray, voxel_size: float,
+                  neck: np.ndarray, axis: np.ndarray, height: float) -> tuple[np.ndarray, float]:
+    """Lateral direction of the chest ``(3,)`` (unit, across ``axis``, sign arbitrary) and
+    the cross-section's width / depth ratio (1 = round, no information).
+
+    The chest is wider than deep: the principal axis of the hull's cross-section a little
+    below the neck (between 0.05 H and 0.13 H, within 0.12 H of the spine axis, so that
+    arms held away from the body do not count) is the shoulder line.
+    """
+    pts = _voxels_near(occupancy, origin, voxel_size, neck - 0.09 * height * axis, 0.14 * height)
+    if len(pts) < 10:
+        return np.zeros(3), 1.0
+    rel = pts - neck
+    along = rel @ axis
+    radial = rel - along[:, None] * axis[None, :]
+    keep = (along > -0.13 * height) & (along < -0.05 * height) & \
+        (np.einsum("ij,ij->i", radial, radial) < (0.12 * height) ** 2)
+    if keep.sum() < 10:
+        return np.zeros(3), 1.0
+    r = radial[keep] - radial[keep].mean(axis=0)
+    w, v = np.linalg.eigh(r.T @ r)
+    ratio = float(np.sqrt(w[2] / max(w[1], 1e-12)))
+    lat = v[:, 2] - (v[:, 2] @ axis) * axis
+    n = float(np.linalg.norm(lat))
+    return (lat / n if n > 0 else np.zeros(3)), ratio
