@@ -117,7 +117,7 @@ def run_case(name, pose, n_cameras, noisy, args) -> dict:
         "shape": occ.shape,
         "voxels": int(occ.sum()),
         "charges": len(fld.charges),
-        "fft_shape": fft_shape(occ.shape),
+        "fft_shape": fft_shape(occ[tuple(slice(a.min(), a.max() + 1) for a in np.nonzero(occ))]),
         "auto": fld.method,
         "field_ms": median_ms(lambda: repulsive_field(occ), args.repeats),
         "critical_ms": median_ms(lambda: critical_points(fld.vectors, fld.inside), args.repeats),

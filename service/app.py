@@ -147,7 +147,7 @@ def create_app(settings: Settings | None = None, executor: Any = None) -> FastAP
     store = Store(settings.data_dir)
     if executor is None:
         executor = make_executor(settings.executor, settings.workers, settings.data_dir,
-                                 settings.job_fn, settings.warm_up)
+                                 settings.job_fn, settings.warm_up, settings.dask_address)
     manager = JobManager(settings, store, executor)
 
     @asynccontextmanager

@@ -92,6 +92,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     flags = {"host": args.host, "port": args.port, "data_dir": args.data_dir,
              "workers": args.workers, "executor": args.executor, "max_queue": args.max_queue,
+             "dask_address": args.dask_address,
              "log_level": args.log_level}
     settings = Settings(**{k: v for k, v in flags.items() if v is not None})
     configure_logging(settings)
@@ -162,7 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--port", type=int)
     s.add_argument("--data-dir")
     s.add_argument("--workers", type=int, help="worker processes (default: cores)")
-    s.add_argument("--executor", choices=("process", "thread"))
+    s.add_argument("--executor", choices=("process", "thread", "dask"))
+    s.add_argument("--dask-address", help="Dask scheduler for --executor dask (tcp://host:8786)")
     s.add_argument("--max-queue", type=int)
     s.add_argument("--log-level")
     s.set_defaults(fn=cmd_serve)

@@ -310,3 +310,15 @@ def test_parallel_and_serial_carves_agree(subject, monkeypatch):
     parallel = carve_grid(rig, sils, grid)
     np.testing.assert_array_equal(serial, parallel)
     assert_fast_equals_naive(rig, sils, 40)
+
+
+@pytest.mark.parametrize("pose", ["kick", "arms_up"])
+def test_synthetic_body_in_distorted_ring(pose):
+    synthetic = pytest.importorskip("worker.synthetic")
+    rig = synthetic.ring_rig(7, distortion=True, rng=3)
+    sils = synthetic.render_silhouettes(synthetic.posed_body(pose, rng=3), rig)
+    grid, raw = assert_fast_equals_naive(rig, sils, 40)
+    hull = carve_hull(rig, sils, 40)
+    ref, removed, filled = naive_clean(raw)
+    np.testing.assert_array_equal(hull.occupancy, ref)
+    assert hull.removed_voxels == removed and hull.filled_voxels == filled

@@ -19,6 +19,13 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), (a * b).sum(-1)))
 
 
+def _cone(n: int, flip: bool) -> np.ndarray:
+    """Mask of a cone along z over an 8 x 8 cross-section (wide end at z = 0 or n - 1)."""
+    z, y, x = np.mgrid[:n, :8, :8].astype(float)
+    r = 1.0 + 3.0 * ((n - 1 - z) if not flip else z) / (n - 1)
+    return np.hypot(x - 3.5, y - 3.5) <= r
+
+
 def shapes():
     occ_touch = np.zeros((9, 7, 8), bool)
     occ_touch[:, 2:5, :] = True  # touches four faces of the box: charges outside the grid
@@ -29,6 +36,9 @@ def shapes():
         "touching": occ_touch,
         "voxel": np.pad(np.ones((1, 1, 1), bool), 2),
         "margins": np.pad(random_blob((10, 9, 8), seed=5, fill=0.4), ((3, 1), (0, 4), (2, 2))),
+        # bounding boxes of 8 and 16 voxels: the FFT leaves a face layer to the direct sum
+        "cone_up": tube((16, 8, 8), (3.5, 3.5, 0), (3.5, 3.5, 15), 3.6) & _cone(16, False),
+        "cone_down": tube((16, 8, 8), (3.5, 3.5, 0), (3.5, 3.5, 15), 3.6) & _cone(16, True),
     }
 
 
@@ -82,7 +92,16 @@ def test_fft_is_linear_not_circular():
     ref = naive_unit_field(occ)
     f = repulsive_field(occ, method="fft")
     assert angle_deg(f.vectors[occ], ref[occ]).max() < MAX_DEG
-    assert all(p >= 2 * s + 1 for p, s in zip(fft_shape(occ.shape), occ.shape, strict=True))
+    assert all(p >= 2 * s for p, s in zip(fft_shape(occ), occ.shape, strict=True))
+
+
+def test_fft_plan_drops_the_sparser_face_layer():
+    up, down = shapes()["cone_up"], shapes()["cone_down"]
+    for occ, kept in ((up, slice(0, 17)), (down, slice(1, 18))):
+        plan = wf.fft_plan(charge_layer(occ))
+        assert plan.padded[0] == 32 and plan.keep[0] == kept  # 2n = 32 beats 2n + 1 -> 36
+        ref = naive_unit_field(occ)
+        assert angle_deg(repulsive_field(occ, method="fft").vectors[occ], ref[occ]).max() < MAX_DEG
 
 
 def test_kernel_spectra_cached_per_box():

@@ -1,10 +1,13 @@
 """Numba kernels of the visual-hull carve (see :mod:`worker.carve`).
 
 Every camera's silhouette is held as a summed-area table (SAT) of its foreground crop,
-packed into one flat ``int32`` buffer; ``meta[c] = [offset, x0, y0, cw, ch]`` locates
-camera ``c``'s table (``(ch + 1, cw + 1)``, row-major at ``offset``) and its crop (the
-foreground bounding box, image pixels ``x0 .. x0 + cw - 1``, ``y0 .. y0 + ch - 1``);
-pixels outside the crop are background.
+packed into one flat ``int32`` buffer, and as the crop itself (flat ``uint8``, for single
+pixel look-ups); ``meta[c] = [offset, x0, y0, cw, ch, bit_offset]`` locates camera ``c``'s
+table (``(ch + 1, cw + 1)``, row-major at ``offset``), its crop (the foreground bounding
+box, image pixels ``x0 .. x0 + cw - 1``, ``y0 .. y0 + ch - 1``; outside it is background)
+and the crop's pixels (``(ch, cw)`` at ``bit_offset``).  ``model[c]`` is 0 without
+distortion, 1 for k1 k2 p1 p2 k3 only, 2 with the rational k4 k5 k6: the fast paths skip
+terms that are exactly zero, so results are bit-identical to the full formula.
 
 Pixel rule, shared with ``tests/naive.py``: a projection ``(u, v)`` lands on pixel
 ``(floor(u + 0.5), floor(v + 0.5))``; it is foreground only when that pixel is inside the
@@ -65,8 +68,11 @@ def _fg_bbox(sil: np.ndarray) -> tuple[int, int, int, int]:
 
 
 @njit(cache=True)
-def _sat_into(sil: np.ndarray, x0: int, y0: int, cw: int, ch: int, out: np.ndarray) -> None:
-    """Write the (ch + 1, cw + 1) summed-area table of ``sil``'s crop into flat ``out``."""
+def _sat_into(
+    sil: np.ndarray, x0: int, y0: int, cw: int, ch: int, out: np.ndarray, bits: np.ndarray
+) -> None:
+    """Write the (ch + 1, cw + 1) summed-area table of ``sil``'s crop into flat ``out``
+    and the crop's pixels into flat ``bits``."""
     W = cw + 1
     for x in range(W):
         out[x] = 0
@@ -76,7 +82,9 @@ def _sat_into(sil: np.ndarray, x0: int, y0: int, cw: int, ch: int, out: np.ndarr
         out[row] = 0
         acc = 0
         for x in range(cw):
-            acc += sil[y0 + y, x0 + x]
+            v = sil[y0 + y, x0 + x]
+            bits[y * cw + x] = v
+            acc += v
             out[row + x + 1] = out[prev + x + 1] + acc
 
 
@@ -105,13 +113,13 @@ def _count(sat: np.ndarray, meta: np.ndarray, c: int, a0: int, a1: int, b0: int,
 @njit(cache=True, inline="always")
 def _point_in(
     Ks: np.ndarray, ds: np.ndarray, Rs: np.ndarray, ts: np.ndarray, sizes: np.ndarray,
-    sat: np.ndarray, meta: np.ndarray, c: int, X: float, Y: float, Z: float,
+    bits: np.ndarray, meta: np.ndarray, model: int, c: int, X: float, Y: float, Z: float,
 ) -> bool:
     """Is world point (X, Y, Z) on a foreground pixel of camera ``c``?
 
-    Same arithmetic, in the same order, as ``camera.project_points_kernel``.  (Camera
-    arrays are indexed here rather than sliced by callers: a slice per call costs a
-    reference-count update, which dominates in these tight loops.)
+    Same arithmetic, in the same order, as ``camera.project_points_kernel`` (the skipped
+    terms of ``model`` < 2 are exact zeros / ones).  Camera arrays are indexed here rather
+    than sliced by callers: a slice per call costs a reference-count update.
     """
     Xc = Rs[c, 0, 0] * X + Rs[c, 0, 1] * Y + Rs[c, 0, 2] * Z + ts[c, 0]
     Yc = Rs[c, 1, 0] * X + Rs[c, 1, 1] * Y + Rs[c, 1, 2] * Z + ts[c, 1]
@@ -120,22 +128,29 @@ def _point_in(
         return False
     x = Xc / Zc
     y = Yc / Zc
-    r2 = x * x + y * y
-    r4 = r2 * r2
-    r6 = r4 * r2
-    radial = (1.0 + ds[c, 0] * r2 + ds[c, 1] * r4 + ds[c, 4] * r6) / (
-        1.0 + ds[c, 5] * r2 + ds[c, 6] * r4 + ds[c, 7] * r6
-    )
-    xd = x * radial + 2.0 * ds[c, 2] * x * y + ds[c, 3] * (r2 + 2.0 * x * x)
-    yd = y * radial + ds[c, 2] * (r2 + 2.0 * y * y) + 2.0 * ds[c, 3] * x * y
+    if model == 0:
+        xd = x
+        yd = y
+    else:
+        r2 = x * x + y * y
+        r4 = r2 * r2
+        r6 = r4 * r2
+        radial = 1.0 + ds[c, 0] * r2 + ds[c, 1] * r4 + ds[c, 4] * r6
+        if model == 2:
+            radial = radial / (1.0 + ds[c, 5] * r2 + ds[c, 6] * r4 + ds[c, 7] * r6)
+        xd = x * radial + 2.0 * ds[c, 2] * x * y + ds[c, 3] * (r2 + 2.0 * x * x)
+        yd = y * radial + ds[c, 2] * (r2 + 2.0 * y * y) + 2.0 * ds[c, 3] * x * y
     fu = Ks[c, 0, 0] * xd + Ks[c, 0, 1] * yd + Ks[c, 0, 2] + 0.5
     fv = Ks[c, 1, 1] * yd + Ks[c, 1, 2] + 0.5
     # written so that NaN fails every comparison and lands outside
     if not (fu >= 0.0 and fu < sizes[c, 0] and fv >= 0.0 and fv < sizes[c, 1]):
         return False
-    iu = int(math.floor(fu))
-    iv = int(math.floor(fv))
-    return _count(sat, meta, c, iu, iu, iv, iv) > 0
+    iu = int(math.floor(fu)) - meta[c, 1]
+    iv = int(math.floor(fv)) - meta[c, 2]
+    cw = meta[c, 3]
+    if iu < 0 or iu >= cw or iv < 0 or iv >= meta[c, 4]:
+        return False
+    return bits[meta[c, 5] + iv * cw + iu] != 0
 
 
 @njit(cache=True, inline="always")
@@ -195,8 +210,9 @@ def _box_status(
         zmin = min(zmin, Z)
         zmax = max(zmax, Z)
         if Z > 0.0:
-            x = X / Z
-            y = Y / Z
+            iz = 1.0 / Z  # 1 ulp from X / Z: far inside PAD_PX
+            x = X * iz
+            y = Y * iz
             xmin = min(xmin, x)
             xmax = max(xmax, x)
             ymin = min(ymin, y)
@@ -255,9 +271,10 @@ def _box_status(
 @njit(cache=True)
 def _carve_block(
     Ks: np.ndarray, dists: np.ndarray, Rs: np.ndarray, ts: np.ndarray, sizes: np.ndarray,
-    sat: np.ndarray, meta: np.ndarray, has_dist: np.ndarray,
+    sat: np.ndarray, meta: np.ndarray, model: np.ndarray,
     origin: np.ndarray, vs: float, nz: int, ny: int, nx: int, block: int, leaf: int,
     b: int, occ: np.ndarray, st: np.ndarray, masks: np.ndarray, mask: np.ndarray,
+    bits: np.ndarray,
 ) -> None:
     """Carve block ``b`` of ``occ`` (see :func:`carve_octree`); st, masks, mask: scratch."""
     C = Ks.shape[0]
@@ -289,7 +306,7 @@ def _carve_block(
             c = (j + hint) % C
             if not mask[c]:
                 continue
-            s = _box_status(Ks, dists, Rs, ts, sizes, sat, meta, c, has_dist[c],
+            s = _box_status(Ks, dists, Rs, ts, sizes, sat, meta, c, model[c] > 0,
                             lx, ly, lz, hx, hy, hz)
             if s == OUT:
                 out = True
@@ -318,7 +335,7 @@ def _carve_block(
                         for j in range(C):
                             c = (j + hint) % C
                             if mask[c] and not _point_in(
-                                Ks, dists, Rs, ts, sizes, sat, meta, c, X, Y, Z
+                                Ks, dists, Rs, ts, sizes, bits, meta, model[c], c, X, Y, Z
                             ):
                                 inside = False
                                 hint = c
@@ -349,9 +366,9 @@ _STACK = 8 * 24  # depth-first stack: 8 children a level, log2(block) levels
 @njit(cache=True, parallel=True)
 def carve_octree(
     Ks: np.ndarray, dists: np.ndarray, Rs: np.ndarray, ts: np.ndarray, sizes: np.ndarray,
-    sat: np.ndarray, meta: np.ndarray, has_dist: np.ndarray,
+    sat: np.ndarray, meta: np.ndarray, model: np.ndarray,
     origin: np.ndarray, vs: float, nz: int, ny: int, nx: int, block: int, leaf: int,
-    order: np.ndarray,
+    bits: np.ndarray, order: np.ndarray,
 ) -> np.ndarray:
     """(nz, ny, nx) bool: voxel centres ``origin + vs * (ix, iy, iz)`` inside every silhouette.
 
@@ -367,16 +384,17 @@ def carve_octree(
         st = np.empty((_STACK, 6), np.int64)
         masks = np.empty((_STACK, C), np.bool_)
         mask = np.empty(C, np.bool_)
-        _carve_block(Ks, dists, Rs, ts, sizes, sat, meta, has_dist, origin, vs, nz, ny, nx,
-                     block, leaf, order[i], occ, st, masks, mask)
+        _carve_block(Ks, dists, Rs, ts, sizes, sat, meta, model, origin, vs, nz, ny, nx,
+                     block, leaf, order[i], occ, st, masks, mask, bits)
     return occ
 
 
 @njit(cache=True)
 def carve_octree_serial(
     Ks: np.ndarray, dists: np.ndarray, Rs: np.ndarray, ts: np.ndarray, sizes: np.ndarray,
-    sat: np.ndarray, meta: np.ndarray, has_dist: np.ndarray,
+    sat: np.ndarray, meta: np.ndarray, model: np.ndarray,
     origin: np.ndarray, vs: float, nz: int, ny: int, nx: int, block: int, leaf: int,
+    bits: np.ndarray,
 ) -> np.ndarray:
     """:func:`carve_octree` on one thread, blocks in index order (no parallel start-up)."""
     C = Ks.shape[0]
@@ -386,8 +404,8 @@ def carve_octree_serial(
     masks = np.empty((_STACK, C), np.bool_)
     mask = np.empty(C, np.bool_)
     for b in range(nb):
-        _carve_block(Ks, dists, Rs, ts, sizes, sat, meta, has_dist, origin, vs, nz, ny, nx,
-                     block, leaf, b, occ, st, masks, mask)
+        _carve_block(Ks, dists, Rs, ts, sizes, sat, meta, model, origin, vs, nz, ny, nx,
+                     block, leaf, b, occ, st, masks, mask, bits)
     return occ
 
 
@@ -397,7 +415,7 @@ def carve_octree_serial(
 @njit(cache=True)
 def hull_bounds(
     Ks: np.ndarray, dists: np.ndarray, Rs: np.ndarray, ts: np.ndarray, sizes: np.ndarray,
-    sat: np.ndarray, meta: np.ndarray, has_dist: np.ndarray,
+    sat: np.ndarray, meta: np.ndarray, model: np.ndarray,
     lo: np.ndarray, hi: np.ndarray, depth: int,
 ) -> np.ndarray:
     """Conservative bounds [xmin, xmax, ymin, ymax, zmin, zmax] of the hull inside box [lo, hi].
@@ -438,7 +456,7 @@ def hull_bounds(
             for c in range(C):
                 if not mask[c]:
                     continue
-                s = _box_status(Ks, dists, Rs, ts, sizes, sat, meta, c, has_dist[c],
+                s = _box_status(Ks, dists, Rs, ts, sizes, sat, meta, c, model[c] > 0,
                                 lx, ly, lz, hx, hy, hz)
                 if s == OUT:
                     out = True

@@ -101,10 +101,15 @@ class _Tables:
     """Silhouettes packed for the kernels (see ``worker._carve_kernels``)."""
 
     sat: np.ndarray  # flat int32 summed-area tables
-    meta: np.ndarray  # (C, 5) int64 [offset, x0, y0, cw, ch]
+    meta: np.ndarray  # (C, 6) int64 [offset, x0, y0, cw, ch, bit_offset]
     bboxes: np.ndarray  # (C, 4) int64 [x0, x1, y0, y1] inclusive foreground box
     arrays: tuple  # camera_arrays(rig)
-    has_dist: np.ndarray  # (C,) bool
+    model: np.ndarray  # (C,) int64: 0 no distortion, 1 k1 k2 p1 p2 k3, 2 rational too
+    bits: np.ndarray  # flat uint8 foreground crops
+
+    @property
+    def has_dist(self) -> np.ndarray:
+        return self.model > 0
 
 
 def _check_silhouettes(rig: Rig, silhouettes: Mapping[str, np.ndarray]) -> list[np.ndarray]:
@@ -161,12 +166,19 @@ def _tables(rig: Rig, sils: list[np.ndarray]) -> _Tables:
     sizes = (cw + 1) * (ch + 1)
     offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     sat = np.empty(int(sizes.sum()), np.int32)
+    npix = cw * ch
+    boffsets = np.concatenate([[0], np.cumsum(npix)[:-1]])
+    bits = np.empty(int(npix.sum()), np.uint8)
     for c, s in enumerate(sils):
-        _k._sat_into(s, bboxes[c, 0], bboxes[c, 2], cw[c], ch[c], sat[offsets[c] :])
-    meta = np.stack([offsets, bboxes[:, 0], bboxes[:, 2], cw, ch], axis=1).astype(np.int64)
+        _k._sat_into(s, bboxes[c, 0], bboxes[c, 2], cw[c], ch[c], sat[offsets[c] :],
+                     bits[boffsets[c] :])
+    meta = np.stack([offsets, bboxes[:, 0], bboxes[:, 2], cw, ch, boffsets], axis=1).astype(np.int64)
     arrays = camera_arrays(rig)
-    has_dist = np.array([bool(np.any(c.dist != 0.0)) for c in rig.cameras])
-    return _Tables(sat, meta, bboxes, arrays, has_dist)
+    model = np.array(
+        [2 if np.any(c.dist[5:] != 0.0) else 1 if np.any(c.dist != 0.0) else 0 for c in rig.cameras],
+        dtype=np.int64,
+    )
+    return _Tables(sat, meta, bboxes, arrays, model, bits)
 
 
 # --------------------------------------------------------------------------- boxes
@@ -253,7 +265,7 @@ def subject_box(rig: Rig, tables: _Tables, resolution: int) -> tuple[np.ndarray,
     # leaf cells about one voxel: the bound is then within a voxel of tight (MARGIN covers it)
     depth = int(math.ceil(math.log2(resolution)))
     for _ in range(3):
-        b = _k.hull_bounds(*tables.arrays, tables.sat, tables.meta, tables.has_dist, lo, hi, depth)
+        b = _k.hull_bounds(*tables.arrays, tables.sat, tables.meta, tables.model, lo, hi, depth)
         if np.isnan(b).any():
             raise CarveError("silhouettes do not intersect: no point is inside every silhouette")
         nlo, nhi = b[0::2], b[1::2]
@@ -309,8 +321,9 @@ def carve_grid(rig: Rig, silhouettes: Mapping[str, np.ndarray], grid: Grid) -> n
 
 def _carve(tables: _Tables, grid: Grid) -> np.ndarray:
     nz, ny, nx = grid.shape
-    args = (*tables.arrays, tables.sat, tables.meta, tables.has_dist,
-            np.asarray(grid.origin, np.float64), float(grid.voxel_size), nz, ny, nx, BLOCK, LEAF)
+    args = (*tables.arrays, tables.sat, tables.meta, tables.model,
+            np.asarray(grid.origin, np.float64), float(grid.voxel_size), nz, ny, nx, BLOCK, LEAF,
+            tables.bits)
     T = numba.get_num_threads()
     if T == 1 or nz * ny * nx < PARALLEL_MIN_VOXELS:
         return _k.carve_octree_serial(*args)

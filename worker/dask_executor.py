@@ -123,6 +123,12 @@ class WarmUp(WorkerPlugin):
         for var in THREAD_ENV:
             os.environ.setdefault(var, os.environ.get(f"HULLSKEL_{var}", str(threads)))
         _cancel_dir(worker).mkdir(parents=True, exist_ok=True)
+        try:  # as the pool's initializer does
+            import cv2
+
+            cv2.setNumThreads(int(os.environ["OMP_NUM_THREADS"]))
+        except Exception:  # noqa: BLE001 - cv2 is optional for fake job functions
+            pass
         if self.warm:
             # In a thread: a minute of Numba compiling must not stall the worker's heartbeats.
             await asyncio.to_thread(warm_up, self.job_fn)

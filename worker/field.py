@@ -104,29 +104,87 @@ def charge_layer(occupancy: np.ndarray) -> np.ndarray:
     return grown & ~p
 
 
-def fft_shape(shape: tuple[int, int, int]) -> tuple[int, int, int]:
-    """Padded FFT size for an object grid ``(nz, ny, nx)``: linear convolution.
+@dataclass(frozen=True)
+class FFTPlan:
+    """How the FFT convolution covers one box (see :func:`fft_plan`).
 
-    Outputs at padded indices ``1..n`` read charges at ``0..n+1``, so offsets span
-    ``[-n, n]`` and a period of ``2n + 1`` keeps them from wrapping onto each other.
+    Attributes
+    ----------
+    keep : tuple of 3 slices
+        Part of the padded charge grid ``(nz + 2, ny + 2, nx + 2)`` transformed; charges
+        outside it (at most one face layer per axis) are added by the direct sum.
+    out : tuple of 3 slices
+        Where the object grid sits in the transformed grid.
+    padded : tuple of 3 int
+        FFT length per axis ``(Lz, Ly, Lx)``.
+    dmin, dmax : tuple of 3 int
+        Offset range (output minus charge index) per axis; ``dmax - dmin < L``.
     """
-    return tuple(sfft.next_fast_len(2 * int(s) + 1, real=True) for s in shape)
+
+    keep: tuple[slice, slice, slice]
+    out: tuple[slice, slice, slice]
+    padded: tuple[int, int, int]
+    dmin: tuple[int, int, int]
+    dmax: tuple[int, int, int]
+
+
+def fft_plan(charges: np.ndarray) -> FFTPlan:
+    """Plan a linear (not circular) FFT convolution for a padded charge grid.
+
+    Outputs at padded indices ``1..n`` read charges at ``0..n+1``: offsets span
+    ``[-n, n]`` and need a period of ``2n + 1``.  Where ``2n`` has a faster FFT length
+    (``n = 128``, the usual resolution: 256 against 270) the face layer with fewer
+    charges is left out of the transform (its few charges go to the direct sum), which
+    narrows the offsets to ``2n`` values.  Both forms are exact.
+
+    Parameters
+    ----------
+    charges : (nz + 2, ny + 2, nx + 2) bool, from :func:`charge_layer`.
+    """
+    keep, out, padded, dmin, dmax = [], [], [], [], []
+    for axis, size in enumerate(charges.shape):
+        n = size - 2
+        both = sfft.next_fast_len(2 * n + 1, real=True)
+        one = sfft.next_fast_len(2 * n, real=True)
+        lo = int(np.take(charges, 0, axis=axis).sum())
+        hi = int(np.take(charges, size - 1, axis=axis).sum())
+        if one < both and hi <= lo:  # drop the top layer: charges 0..n
+            keep.append(slice(0, n + 1)), out.append(slice(1, n + 1))
+            padded.append(one), dmin.append(1 - n), dmax.append(n)
+        elif one < both:  # drop the bottom layer: charges 1..n+1
+            keep.append(slice(1, n + 2)), out.append(slice(0, n))
+            padded.append(one), dmin.append(-n), dmax.append(n - 1)
+        else:
+            keep.append(slice(0, n + 2)), out.append(slice(1, n + 1))
+            padded.append(both), dmin.append(-n), dmax.append(n)
+    return FFTPlan(tuple(keep), tuple(out), tuple(padded), tuple(dmin), tuple(dmax))
+
+
+def fft_shape(occupancy: np.ndarray) -> tuple[int, int, int]:
+    """FFT lengths ``(Lz, Ly, Lx)`` the field of ``occupancy`` (bool, [z, y, x]) uses."""
+    return fft_plan(charge_layer(occupancy)).padded
 
 
 @lru_cache(maxsize=4)
 def _kernel_spectra(
-    shape: tuple[int, int, int], padded: tuple[int, int, int], force_order: int, dtype: str
+    padded: tuple[int, int, int],
+    dmin: tuple[int, int, int],
+    dmax: tuple[int, int, int],
+    force_order: int,
+    dtype: str,
 ) -> np.ndarray:
-    """Spectra of ``k(d) = d / |d|^(n+1)``, one per component, cached per box size.
+    """Spectra of ``k(d) = d / |d|^(n+1)``, one per component, cached per box and plan.
 
-    Returns ``(3, Lz, Ly, Lx // 2 + 1)`` complex array (the spectra are purely
-    imaginary since each component is odd along its own axis).
+    Index ``i`` of axis ``a`` holds offset ``i`` when ``i <= dmax[a]``, else ``i - L``;
+    offsets outside ``[dmin, dmax]`` are never read by the kept outputs and are 0.
+
+    Returns ``(3, Lz, Ly, Lx // 2 + 1)`` complex array, read-only.
     """
     axes = []
-    for n, length in zip(shape, padded, strict=True):
+    for length, lo, hi in zip(padded, dmin, dmax, strict=True):
         i = np.arange(length)
-        d = np.where(i <= length // 2, i, i - length).astype(np.float64)
-        d[np.abs(d) > n] = np.nan  # never read by the kept outputs: zero, keeps k odd
+        d = np.where(i <= hi, i, i - length).astype(np.float64)
+        d[(d < lo) | (d > hi)] = np.nan
         axes.append(d)
     dz, dy, dx = np.meshgrid(*axes, indexing="ij", sparse=True)
     r2 = dx * dx + dy * dy + dz * dz
@@ -136,8 +194,7 @@ def _kernel_spectra(
     ctype = np.complex64 if dtype == "float32" else np.complex128
     out = np.empty((3, padded[0], padded[1], padded[2] // 2 + 1), dtype=ctype)
     for c, d in enumerate((dx, dy, dz)):
-        k = np.nan_to_num(d) * w
-        out[c] = 1j * sfft.rfftn(k, workers=_WORKERS).imag
+        out[c] = sfft.rfftn(np.nan_to_num(d) * w, workers=_WORKERS)
     out.setflags(write=False)
     return out
 
@@ -149,12 +206,11 @@ def _forward(q: np.ndarray, padded: tuple[int, int, int]) -> np.ndarray:
     return sfft.fft(a, n=padded[0], axis=0, overwrite_x=True, workers=_WORKERS)
 
 
-def _inverse_kept(g: np.ndarray, shape: tuple[int, int, int], padded) -> np.ndarray:
-    """Inverse of :func:`_forward` keeping only padded indices ``1..n`` on each axis."""
-    nz, ny, nx = shape
-    g = sfft.ifft(g, axis=0, overwrite_x=True, workers=_WORKERS)[1 : nz + 1]
-    g = sfft.ifft(g, axis=1, overwrite_x=True, workers=_WORKERS)[:, 1 : ny + 1]
-    return sfft.irfft(g, n=padded[2], axis=2, workers=_WORKERS)[:, :, 1 : nx + 1]
+def _inverse_kept(g: np.ndarray, out: tuple[slice, slice, slice], padded) -> np.ndarray:
+    """Inverse of :func:`_forward` computing only the ``out`` region (pruned)."""
+    g = sfft.ifft(g, axis=0, overwrite_x=True, workers=_WORKERS)[out[0]]
+    g = sfft.ifft(g, axis=1, overwrite_x=True, workers=_WORKERS)[:, out[1]]
+    return sfft.irfft(g, n=padded[2], axis=2, workers=_WORKERS)[:, :, out[2]]
 
 
 def fft_raw_field(
@@ -171,14 +227,26 @@ def fft_raw_field(
 
     Returns
     -------
-    fx, fy, fz : (nz, ny, nx) arrays of ``dtype``, not normalised.
+    fx, fy, fz : (nz, ny, nx) arrays of ``dtype``, not normalised.  Exact up to
+    rounding at object voxels (elsewhere the face-layer charges are not added).
     """
-    shape = tuple(int(s) for s in occupancy.shape)
-    padded = fft_shape(shape)
-    q = charge_layer(occupancy).astype(dtype)
-    spectra = _kernel_spectra(shape, padded, int(force_order), dtype)
-    qhat = _forward(q, padded)
-    return tuple(_inverse_kept(qhat * spectra[c], shape, padded) for c in range(3))
+    q = charge_layer(occupancy)
+    plan = fft_plan(q)
+    spectra = _kernel_spectra(plan.padded, plan.dmin, plan.dmax, int(force_order), dtype)
+    qhat = _forward(q[plan.keep].astype(dtype), plan.padded)
+    comps = [_inverse_kept(qhat * spectra[c], plan.out, plan.padded) for c in range(3)]
+    shell = q.copy()
+    shell[plan.keep] = False
+    if shell.any():  # the face layers left out of the transform: a few charges, direct
+        pts = np.argwhere(occupancy)
+        raw = direct_field_sum(
+            pts[:, ::-1].astype(np.float64),
+            (np.argwhere(shell) - 1)[:, ::-1].astype(np.float64),
+            int(force_order),
+        )
+        for c in range(3):
+            comps[c][pts[:, 0], pts[:, 1], pts[:, 2]] += raw[:, c].astype(comps[c].dtype)
+    return tuple(comps)
 
 
 def direct_unit_field(occupancy: np.ndarray, force_order: int = 3) -> np.ndarray:
@@ -202,7 +270,7 @@ def choose_method(occupancy: np.ndarray) -> str:
     """
     occ = np.asarray(occupancy, dtype=bool)
     pairs = float(occ.sum()) * float(charge_layer(occ).sum())
-    size = float(np.prod(fft_shape(occ.shape)))
+    size = float(np.prod(fft_shape(occ)))
     direct = DIRECT_S_PER_PAIR * pairs
     fft = FFT_S_FIXED + FFT_S_PER_PLOGP * size * np.log2(max(size, 2.0))
     return "direct" if direct < fft else "fft"

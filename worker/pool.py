@@ -112,7 +112,7 @@ def warm_up(job_fn: str) -> None:
     try:
         fn = resolve(job_fn)
         hook = getattr(importlib.import_module(fn.__module__), "warm_up", None)
-        if hook is not None:
+        if hook is not None and hook is not warm_up:  # jobs living here (noop_job) need none
             hook()
     except Exception as exc:  # noqa: BLE001 - a failed warm-up must not kill the worker
         log.warning("warm-up of %s failed: %s: %s", job_fn, type(exc).__name__, exc)
@@ -389,12 +389,20 @@ class ThreadExecutor:
             self._pool.shutdown(wait=False, cancel_futures=True)
 
 
-def make_executor(kind: str, workers: int, data_dir: Path, job_fn: str, warm: bool = True):
+def make_executor(kind: str, workers: int, data_dir: Path, job_fn: str, warm: bool = True,
+                  dask_address: str | None = None):
+    if kind == "dask":
+        # the same job function on a Dask cluster: a thin adapter, not a second implementation
+        from worker.dask_executor import DaskExecutor
+
+        if not dask_address:
+            raise ValueError("executor 'dask' needs a scheduler address (--dask-address / HULLSKEL_DASK_ADDRESS)")
+        return DaskExecutor(dask_address, data_dir, job_fn, warm)
     if kind == "process":
         return ProcessExecutor(workers, data_dir, job_fn, warm)
     if kind == "thread":
         return ThreadExecutor(workers, data_dir, job_fn, warm)
-    raise ValueError(f"unknown executor {kind!r} (process | thread)")
+    raise ValueError(f"unknown executor {kind!r} (process | thread | dask)")
 
 
 def noop_job(payload: dict, progress: Callable[[str, float], None] | None = None) -> dict:

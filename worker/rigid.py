@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from worker.joints import (
-    arm_correction,
+    chest_lateral,
     foot_direction,
     segment_lengths,
     step_along,
@@ -218,68 +218,61 @@ def _joints(seg: Segmentation, occ: np.ndarray, origin: np.ndarray, voxel: float
     if not np.any(axis):
         axis = axis0
 
-    # Legs: hips beside the pelvis (the skeleton's legs meet medially, the femoral heads
-    # are lateral), then hip -> knee -> ankle along each leg.
     while len(legs) < 2:
         warnings.append("a leg was not found on the skeleton; it is placed from the anatomy")
         legs.append(Limb("leg_fill", _straight(torso, -axis, 0.56 * height, spacing),
                          np.zeros(0, np.int64), 1.0, False))
-    drop = min(HIP_BELOW_TORSO * height, 0.95 * L["torso_hip"])
-    hip_mid = torso - drop * axis
-    half = math.sqrt(max(L["torso_hip"] ** 2 - drop**2, 0.0))
-    thigh = [step_along(leg.path, junction, 0.12 * height, leg_start[i])[0]
-             for i, leg in enumerate(legs)]
-    lateral = thigh[0] - thigh[1]
-    lateral = unit(lateral - (lateral @ axis) * axis)
-    leg_joints = []
-    for i, leg in enumerate(legs):
-        c = 0.9 - 0.4 * leg.tightness if leg.linked else 0.1
-        hip = hip_mid + (half if i == 0 else -half) * lateral
-        knee, k, ok2 = step_along(leg.path, hip, L["hip_knee"], leg_start[i])
-        ankle, k, ok3 = step_along(leg.path, knee, L["knee_ankle"], k)
-        leg_joints.append({"hip": hip, "knee": knee, "ankle": ankle,
-                           "conf": (c, c * (1 if ok2 else .4), c * (1 if ok3 else .4)),
-                           "path": leg.path})
-
-    # Arms: cut at the junction with the spine, eq. 5, then neck -> shoulder -> elbow -> wrist.
     arms: list[Limb] = list(seg.arms)
     while len(arms) < 2:
         warnings.append("an arm was not found on the skeleton; it is placed from the anatomy")
         arms.append(Limb("arm_fill", _straight(neck, -axis, 0.35 * height, spacing),
                          np.zeros(0, np.int64), 1.0, False))
-    arm_joints = []
-    for arm in arms:
-        c = 0.85 - 0.4 * arm.tightness if arm.linked else 0.1
-        if arm.linked:
-            part, _ = cut_at_junction(arm, trunk, j_radius)
-            corrected = arm_correction(part, neck)
-        else:
-            corrected = arm.path
-        sh, k, ok1 = step_along(corrected, neck, L["neck_shoulder"])
-        el, k, ok2 = step_along(corrected, sh, L["shoulder_elbow"], k)
-        wr, k, ok3 = step_along(corrected, el, L["elbow_wrist"], k)
-        arm_joints.append({"shoulder": sh, "elbow": el, "wrist": wr,
-                           "conf": (c * (1 if ok1 else .4), c * (1 if ok2 else .4),
-                                    c * (1 if ok3 else .4)), "path": corrected})
+    arm_parts = [cut_at_junction(arm, trunk, j_radius)[0] if arm.linked else arm.path
+                 for arm in arms]
 
-    # Left / right.
-    forward, f_conf = _facing(leg_joints, occ, origin, voxel, axis, height, hint)
-    left = unit(np.cross(axis, forward))
-    lr_conf = f_conf
-    if not np.any(left):
-        left = unit(np.cross(axis, np.array([1.0, 0.0, 0.0]))) if abs(axis[0]) < 0.9 else \
-            unit(np.cross(axis, np.array([0.0, 1.0, 0.0])))
-        lr_conf = 0.0
-    leg_side = [float(np.mean([j["hip"], j["knee"], j["ankle"]], axis=0) @ left - torso @ left)
-                for j in leg_joints]
-    if leg_side[1] > leg_side[0]:
-        leg_joints = leg_joints[::-1]
-    arm_side = [float(np.mean([j["shoulder"], j["elbow"]], axis=0) @ left - neck @ left)
-                for j in arm_joints]
-    if arm_side[1] > arm_side[0]:
-        arm_joints = arm_joints[::-1]
-    sep = min(abs(leg_side[0] - leg_side[1]), abs(arm_side[0] - arm_side[1])) / (0.08 * height)
-    lr_conf = float(np.clip(lr_conf * math.tanh(sep), 0.0, 1.0))
+    # The body's lateral line (the subject's left or right, not yet which): the chest's
+    # long axis, else the line between the thighs, else between the upper arms.
+    thigh = [step_along(leg.path, junction, 0.12 * height, leg_start[i])[0]
+             for i, leg in enumerate(legs)]
+    uppers = [_upper_arm(part, neck, L) for part in arm_parts]
+    lat, ratio = chest_lateral(occ, origin, voxel, neck, axis, height)
+    if ratio < 1.15 or not np.any(lat):
+        for d in (thigh[0] - thigh[1], uppers[0] - uppers[1], np.cross(axis, [1.0, 0, 0]),
+                  np.cross(axis, [0, 1.0, 0])):
+            lat = unit(d - (d @ axis) * axis)
+            if np.linalg.norm(d - (d @ axis) * axis) > 1e-6 * height:
+                break
+
+    # Legs: hips beside the pelvis along the lateral line (the skeleton's legs meet
+    # medially, the femoral heads are lateral), then hip -> knee -> ankle along each leg.
+    drop = min(HIP_BELOW_TORSO * height, 0.95 * L["torso_hip"])
+    hip_mid = torso - drop * axis
+    half = math.sqrt(max(L["torso_hip"] ** 2 - drop**2, 0.0))
+    leg_signs = (1.0, -1.0) if (thigh[0] - thigh[1]) @ lat >= 0 else (-1.0, 1.0)
+    leg_joints = []
+    for i, leg in enumerate(legs):
+        c = 0.9 - 0.4 * leg.tightness if leg.linked else 0.1
+        hip = hip_mid + leg_signs[i] * half * lat
+        knee, k, ok2 = step_along(leg.path, hip, L["hip_knee"], leg_start[i])
+        ankle, k, ok3 = step_along(leg.path, knee, L["knee_ankle"], k)
+        leg_joints.append({"hip": hip, "knee": knee, "ankle": ankle, "sign": leg_signs[i],
+                           "conf": (c, c * (1 if ok2 else .4), c * (1 if ok3 else .4)),
+                           "path": leg.path})
+
+    # Arms: shoulders beside the neck, elbow and wrist along each arm.
+    arm_signs = (1.0, -1.0) if (uppers[0] - uppers[1]) @ lat >= 0 else (-1.0, 1.0)
+    arm_joints = [_arm_joints(arm, part, sgn, lat, neck, L)
+                  for arm, part, sgn in zip(arms, arm_parts, arm_signs, strict=True)]
+
+    # Left / right: which way along the lateral line is the subject's left.
+    forward_axis = unit(np.cross(lat, axis))  # the subject's forward if +lat is its left
+    score, lr_conf = _facing(leg_joints, arm_joints, occ, origin, voxel, axis, forward_axis,
+                             height, hint)
+    plus_is_left = score >= 0
+    leg_joints.sort(key=lambda j: -j["sign"] if plus_is_left else j["sign"])
+    arm_joints.sort(key=lambda j: -j["sign"] if plus_is_left else j["sign"])
+    sep = min(abs(float((thigh[0] - thigh[1]) @ lat)), abs(float((uppers[0] - uppers[1]) @ lat)))
+    lr_conf = float(np.clip(lr_conf * math.tanh(sep / (0.08 * height)), 0.0, 1.0))
 
     joints = {"torso": torso, "neck": neck, "head": head}
     segments: dict[str, np.ndarray] = {"spine": spine}
@@ -312,30 +305,84 @@ def _nearest(path: np.ndarray, p: np.ndarray) -> int:
     return int(np.argmin(np.linalg.norm(path - p, axis=1)))
 
 
-def _facing(leg_joints: list[dict], occ: np.ndarray, origin: np.ndarray, voxel: float,
-            axis: np.ndarray, height: float, hint: np.ndarray | None) -> tuple[np.ndarray, float]:
-    """Forward direction (unit, perpendicular to ``axis``) and how sure we are of it."""
-    cues = []
+def _bend(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Offset ``(3,)`` of ``b`` from the line through ``a`` and ``c`` (a limb's bend)."""
+    u = c - a
+    n2 = float(u @ u)
+    return b - (a + float((b - a) @ u) / n2 * u) if n2 > 0 else np.zeros(3)
+
+
+def _soft(v: np.ndarray, floor: float) -> np.ndarray:
+    """``v`` shrunk by ``floor`` in length (cues below their noise level count for nothing)."""
+    n = float(np.linalg.norm(v))
+    return v * (1.0 - floor / n) if n > floor else np.zeros(3)
+
+
+#: Weights and noise floors (statures) of the facing cues: feet point forward, knees
+#: bend forward, elbows bend backward (the forearm folds to the front).
+FACING_CUES = {"foot": (1.0, 0.008), "knee": (1.0, 0.012), "elbow": (0.5, 0.015)}
+
+
+def _facing(leg_joints: list[dict], arm_joints: list[dict], occ: np.ndarray,
+            origin: np.ndarray, voxel: float, axis: np.ndarray, forward_axis: np.ndarray,
+            height: float, hint: np.ndarray | None) -> tuple[float, float]:
+    """Evidence (world units along ``forward_axis``) that ``forward_axis`` is the
+    subject's forward, and how sure we are of its sign, in [0, 1]."""
+    def across(v: np.ndarray) -> np.ndarray:
+        return v - (v @ axis) * axis
+
+    w_f, f_f = FACING_CUES["foot"]
+    w_k, f_k = FACING_CUES["knee"]
+    w_e, f_e = FACING_CUES["elbow"]
+    total = np.zeros(3)
     for lj in leg_joints:
-        f = foot_direction(occ, origin, voxel, lj["ankle"], lj["knee"], 0.13 * height)
-        f = f - (f @ axis) * axis
+        f = across(foot_direction(occ, origin, voxel, lj["ankle"], lj["knee"], 0.13 * height))
         # The leg's skeleton also turns into the foot at its end: end minus the point
         # 0.12 H before it, across the body axis.
         path = lj["path"]
         corner, _, ok = step_along(path[::-1], path[-1], 0.12 * height)
-        g = path[-1] - corner if ok else np.zeros(3)
-        g = g - (g @ axis) * axis
+        g = across(path[-1] - corner) if ok else np.zeros(3)
         if np.linalg.norm(g) > 0.03 * height:
             f = f + 0.03 * height * unit(g)
-        cues.append(f)
-    total = cues[0] + cues[1]
-    mag = float(np.linalg.norm(total)) / (0.03 * height)
-    agree = float(unit(cues[0]) @ unit(cues[1])) if all(np.any(c) for c in cues) else 0.0
-    feet_conf = math.tanh(mag) * (0.5 + 0.5 * max(agree, 0.0))
-    fwd = unit(total)
+        total += w_f * _soft(f, f_f * height)
+        total += w_k * _soft(across(_bend(lj["hip"], lj["knee"], lj["ankle"])), f_k * height)
+    for aj in arm_joints:
+        total -= w_e * _soft(across(_bend(aj["shoulder"], aj["elbow"], aj["wrist"])),
+                             f_e * height)
+    score = float(total @ forward_axis)
+    conf = math.tanh(abs(score) / (0.03 * height))
     if hint is not None:
-        h = hint - (hint @ axis) * axis
-        if np.any(np.abs(h) > 1e-9):
-            fwd = unit(2.0 * unit(h) + feet_conf * fwd)
-            return fwd, max(0.9, feet_conf)
-    return fwd, feet_conf
+        h = float(hint @ forward_axis)
+        if abs(h) > 0.2:
+            return math.copysign(1.0, h) * 1e3 * height, max(0.9, conf)
+    return score, conf
+
+
+def _upper_arm(part: np.ndarray, neck: np.ndarray, L: dict[str, float]) -> np.ndarray:
+    """Mean of an arm path's points between half the shoulder width and the upper arm's
+    middle (its distance from the neck): which side of the body the arm hangs on."""
+    d = np.linalg.norm(part - neck, axis=1)
+    sel = (d > 0.5 * L["neck_shoulder"]) & (d < L["neck_shoulder"] + 0.6 * L["shoulder_elbow"])
+    return part[sel].mean(axis=0) if sel.any() else part.mean(axis=0)
+
+
+def _arm_joints(arm: Limb, part: np.ndarray, sign: float, lat: np.ndarray, neck: np.ndarray,
+                L: dict[str, float]) -> dict:
+    """Shoulder, elbow and wrist of one arm; ``part`` is its path beyond the trunk.
+
+    The shoulder lies level with the neck (API.md), ``neck_shoulder`` from it along the
+    lateral line ``sign * lat``; elbow and wrist are stepped along the arm's own path
+    from the shoulder. (Eq. 5 serves the same purpose in the paper -- moving the arm's
+    junction with the spine up to the neck -- but with arms held close to the body the
+    corrected path runs below the shoulder and every joint down the arm inherits the
+    error.)
+    """
+    c = 0.85 - 0.4 * arm.tightness if arm.linked else 0.1
+    sh = neck + sign * L["neck_shoulder"] * lat
+    k = _nearest(part, sh)
+    path = np.concatenate([[sh], part[k + 1:]]) if k + 1 < len(part) else np.stack([sh, part[-1]])
+    el, k, ok2 = step_along(path, sh, L["shoulder_elbow"])
+    wr, k, ok3 = step_along(path, el, L["elbow_wrist"], k)
+    return {"shoulder": sh, "elbow": el, "wrist": wr, "sign": sign,
+            "conf": (c, c * (1 if ok2 else .4), c * (1 if ok3 else .4)),
+            "path": np.concatenate([[neck], path])}
