@@ -26,9 +26,14 @@ lint: install
 openapi: install
 	$(BIN)/python -m service.openapi_dump openapi/openapi.json
 
+# Every figure in the README comes from one of these (they print their tables).
 bench: install
 	$(BIN)/python -m pip install --quiet -e '.[bench]'
 	$(BIN)/python bench/carve.py
+	$(BIN)/python bench/skeleton.py
+	$(BIN)/python bench/accuracy.py
+	$(BIN)/python bench/service.py
+	$(BIN)/python bench/throughput.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -1,4 +1,8 @@
-"""Numba kernels of the repulsive force field (private; see :mod:`worker.field`)."""
+"""Numba kernels of the repulsive force field (private; see :mod:`worker.field`).
+
+Only the direct sum runs in parallel: the per-voxel passes (normalise, divergence) take
+under a millisecond on one thread, less than waking a thread pool on a busy machine.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +10,61 @@ import numpy as np
 from numba import njit, prange
 
 
+#: Below this many (point, charge) pairs the direct sum runs on one thread: waking the
+#: pool costs more than it saves, and far more when the cores are shared and busy.
+SERIAL_MAX_PAIRS = 4_000_000
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _field_at(px, py, pz, charges, force_order):
+    """Raw field at one point from every charge (see :func:`direct_field_sum`)."""
+    half = 0.5 * (force_order + 1)
+    odd = force_order % 2 == 1
+    k = (force_order + 1) // 2
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for j in range(charges.shape[0]):
+        dx = px - charges[j, 0]
+        dy = py - charges[j, 1]
+        dz = pz - charges[j, 2]
+        r2 = dx * dx + dy * dy + dz * dz
+        if r2 == 0.0:
+            continue
+        if odd:
+            # |d|^(n+1) = r2^k for odd n: no sqrt or pow in the inner loop
+            q = r2
+            for _ in range(k - 1):
+                q *= r2
+            w = 1.0 / q
+        else:
+            w = r2**-half
+        sx += dx * w
+        sy += dy * w
+        sz += dz * w
+    return sx, sy, sz
+
+
 @njit(cache=True, parallel=True, fastmath=True)
+def _direct_parallel(points, charges, force_order):
+    out = np.zeros((points.shape[0], 3))
+    for i in prange(points.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = _field_at(
+            points[i, 0], points[i, 1], points[i, 2], charges, force_order
+        )
+    return out
+
+
+@njit(cache=True, fastmath=True)
+def _direct_serial(points, charges, force_order):
+    out = np.zeros((points.shape[0], 3))
+    for i in range(points.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = _field_at(
+            points[i, 0], points[i, 1], points[i, 2], charges, force_order
+        )
+    return out
+
+
 def direct_field_sum(points: np.ndarray, charges: np.ndarray, force_order: int) -> np.ndarray:
     """Raw field ``sum_i (P - C_i) / |P - C_i|^(n+1)`` at every point (eq. 2), direct sum.
 
@@ -21,46 +79,16 @@ def direct_field_sum(points: np.ndarray, charges: np.ndarray, force_order: int) 
 
     Returns
     -------
-    (M, 3) float64 raw (not normalised) field, ``(fx, fy, fz)``.
+    (M, 3) float64 raw (not normalised) field, ``(fx, fy, fz)``; float64 accumulation.
     """
-    m = points.shape[0]
-    c = charges.shape[0]
-    out = np.zeros((m, 3))
-    half = 0.5 * (force_order + 1)
-    odd = force_order % 2 == 1
-    k = (force_order + 1) // 2
-    for i in prange(m):
-        px = points[i, 0]
-        py = points[i, 1]
-        pz = points[i, 2]
-        sx = 0.0
-        sy = 0.0
-        sz = 0.0
-        for j in range(c):
-            dx = px - charges[j, 0]
-            dy = py - charges[j, 1]
-            dz = pz - charges[j, 2]
-            r2 = dx * dx + dy * dy + dz * dz
-            if r2 == 0.0:
-                continue
-            if odd:
-                # |d|^(n+1) = r2^k for odd n: no sqrt or pow in the inner loop
-                q = r2
-                for _ in range(k - 1):
-                    q *= r2
-                w = 1.0 / q
-            else:
-                w = r2**-half
-            sx += dx * w
-            sy += dy * w
-            sz += dz * w
-        out[i, 0] = sx
-        out[i, 1] = sy
-        out[i, 2] = sz
-    return out
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    charges = np.ascontiguousarray(charges, dtype=np.float64)
+    if points.shape[0] * charges.shape[0] <= SERIAL_MAX_PAIRS:
+        return _direct_serial(points, charges, int(force_order))
+    return _direct_parallel(points, charges, int(force_order))
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def scatter_unit(
     shape_z: int, shape_y: int, shape_x: int, idx: np.ndarray, raw: np.ndarray
 ) -> np.ndarray:
@@ -69,7 +97,7 @@ def scatter_unit(
     Returns a ``(nz, ny, nx, 3)`` float32 field, zero elsewhere and where ``raw`` is 0.
     """
     out = np.zeros((shape_z, shape_y, shape_x, 3), dtype=np.float32)
-    for i in prange(idx.shape[0]):
+    for i in range(idx.shape[0]):
         fx = raw[i, 0]
         fy = raw[i, 1]
         fz = raw[i, 2]
@@ -81,7 +109,7 @@ def scatter_unit(
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def normalise_masked(fx: np.ndarray, fy: np.ndarray, fz: np.ndarray, inside: np.ndarray):
     """Stack three raw component grids into unit vectors ``(nz, ny, nx, 3)`` float32.
 
@@ -89,7 +117,7 @@ def normalise_masked(fx: np.ndarray, fy: np.ndarray, fz: np.ndarray, inside: np.
     """
     nz, ny, nx = inside.shape
     out = np.zeros((nz, ny, nx, 3), dtype=np.float32)
-    for z in prange(nz):
+    for z in range(nz):
         for y in range(ny):
             for x in range(nx):
                 if not inside[z, y, x]:
@@ -105,7 +133,7 @@ def normalise_masked(fx: np.ndarray, fy: np.ndarray, fz: np.ndarray, inside: np.
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def unit_divergence(vectors: np.ndarray, inside: np.ndarray) -> np.ndarray:
     """Divergence of the unit field by central differences, per voxel (eq. 3).
 
@@ -123,7 +151,7 @@ def unit_divergence(vectors: np.ndarray, inside: np.ndarray) -> np.ndarray:
     """
     nz, ny, nx = inside.shape
     out = np.zeros((nz, ny, nx), dtype=np.float32)
-    for z in prange(1, nz - 1):
+    for z in range(1, nz - 1):
         for y in range(1, ny - 1):
             for x in range(1, nx - 1):
                 if not (
