@@ -45,13 +45,14 @@ def human_hull(pose: str, n_cameras: int, noisy: bool, seed: int = 0):
     return body, carve_hull(rig, sils, 128)
 
 
-def median_ms(fn, repeats: int) -> float:
+def median_ms(fn, repeats: int, stat=np.median) -> float:
+    """``stat`` (median by default) of ``repeats`` wall times of ``fn()``, ms."""
     ts = []
     for _ in range(repeats):
         t = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t)
-    return float(np.median(ts) * 1e3)
+    return float(stat(ts) * 1e3)
 
 
 def graph_stats(n_vertices: int, edges: np.ndarray) -> tuple[int, int]:
@@ -126,7 +127,15 @@ def run_case(name, pose, n_cameras, noisy, args) -> dict:
         "direct_ms": median_ms(lambda: repulsive_field(occ, method="direct"), max(3, args.repeats // 3)),
         "end_to_end_ms": median_ms(lambda: curve_skeleton(occ, origin, vs), args.repeats),
     }  # fmt: skip
+    # float32 FFT against the float64 direct sum: the issue's 0.1 degree bound
+    a = repulsive_field(occ, method="fft").vectors[occ].astype(np.float64)
+    b = repulsive_field(occ, method="direct").vectors[occ].astype(np.float64)
+    ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), (a * b).sum(1)))
+    row["fft_err_deg"] = float(ang.max())
     row["total_ms"] = row["field_ms"] + row["critical_ms"] + row["streamlines_ms"]
+    # the shared box is often busy: the fastest of the runs shows what an idle one does
+    row["end_to_end_best_ms"] = median_ms(lambda: curve_skeleton(occ, origin, vs), args.repeats,
+                                          stat=np.min)  # fmt: skip
     if args.naive:
         from naive_field import naive_raw_field
 
@@ -168,17 +177,21 @@ def main() -> None:
     ]
     rows = [run_case(*c, args) for c in cases]
     print("\n| case | grid | auto | field | critical | streamlines | **total** | "
-          "end-to-end | FFT | direct | naive | ends | comps | max extremity mm |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "end-to-end (best) | FFT | direct | naive | naive/direct | ends | comps | max extremity mm |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         naive = f"{r['naive_ms']:.0f}" if "naive_ms" in r else "-"
+        ratio = f"{r['naive_ms'] / r['direct_ms']:.0f}x" if "naive_ms" in r else "-"
         print(f"| {r['case']} | {'x'.join(map(str, r['shape']))} | {r['auto']} | "
               f"{r['field_ms']:.1f} | {r['critical_ms']:.1f} | {r['streamlines_ms']:.1f} | "
-              f"**{r['total_ms']:.1f}** | {r['end_to_end_ms']:.1f} | {r['fft_ms']:.1f} | "
-              f"{r['direct_ms']:.1f} | {naive} | {r['ends']} | {r['components']} | "
+              f"**{r['total_ms']:.1f}** | {r['end_to_end_ms']:.1f} ({r['end_to_end_best_ms']:.1f}) | "
+              f"{r['fft_ms']:.1f} | {r['direct_ms']:.1f} | {naive} | {ratio} | "
+              f"{r['ends']} | {r['components']} | "
               f"{max(r['extremity_mm'].values()):.0f} |")  # fmt: skip
     print("\n(times: median ms; FFT grid per case: "
-          + ", ".join(f"{'x'.join(map(str, r['fft_shape']))}" for r in rows) + ")")
+          + ", ".join(f"{'x'.join(map(str, r['fft_shape']))}" for r in rows)
+          + "; float32 FFT vs float64 direct, max direction error: "
+          + ", ".join(f"{r['fft_err_deg']:.4f} deg" for r in rows) + ")")
     if args.compare:
         print("\n| case | ours: ends / comps / ms | thinning: ends / comps / ms | "
               "TEASAR: ends / comps / ms |")  # fmt: skip

@@ -18,9 +18,10 @@ from pydantic.json_schema import models_json_schema
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service import models
+from service.auth import KeyRing
 from service.jobs import PROBLEM_BASE, JobManager, ProblemError
 from service.settings import Settings
-from service.store import Store
+from service.store import StorageError, Store, StoreBusy
 
 log = logging.getLogger("hullskel.http")
 PROBLEM_JSON = "application/problem+json"
@@ -94,8 +95,11 @@ class AccessLog:
         try:
             await self.app(scope, receive, sending)
         finally:
-            log.info("%s %s %d", scope["method"], scope["path"], status[0],
-                     extra={"ms": round((time.perf_counter() - t0) * 1e3, 2)})
+            extra = {"ms": round((time.perf_counter() - t0) * 1e3, 2)}
+            tenant = (scope.get("state") or {}).get("tenant")
+            if tenant:
+                extra["tenant"] = tenant  # a digest prefix; the key itself is never logged
+            log.info("%s %s %d", scope["method"], scope["path"][:200], status[0], extra=extra)
 
 
 class JsonFormatter(logging.Formatter):
@@ -138,13 +142,32 @@ def _custom_openapi(app: FastAPI) -> dict:
     return spec
 
 
+LOOPBACK = ("127.0.0.1", "::1", "localhost")
+
+
+def log_access_mode(settings: Settings, keys: KeyRing) -> None:
+    """Say at start who may come in: keyed tenants, or anyone who can reach the port."""
+    if keys.enabled:
+        log.info("API keys on: %d tenant(s) %s; /v1/* needs 'Authorization: Bearer <key>'%s",
+                 len(keys.digests), keys.tenants,
+                 "; /metrics too" if settings.metrics_auth else "; /metrics is open")
+    elif settings.host in LOOPBACK or settings.host.startswith("127."):
+        log.warning("no API keys configured (HULLSKEL_API_KEYS): open access, listening on "
+                    "loopback %s only", settings.host)
+    else:
+        log.warning("no API keys configured (HULLSKEL_API_KEYS) and listening on %s: anyone "
+                    "who reaches this port can submit and read every job; set "
+                    "HULLSKEL_API_KEYS or bind 127.0.0.1", settings.host)
+
+
 def create_app(settings: Settings | None = None, executor: Any = None) -> FastAPI:
     """The service.  ``executor`` replaces the one ``settings`` would build (tests, Dask)."""
-    from service.routes import health, jobs, rigs
+    from service.routes import health, job_views, jobs, rigs, takes, viewer
     from worker.pool import make_executor
 
     settings = settings or Settings()
-    store = Store(settings.data_dir)
+    keys = KeyRing.from_settings(settings)  # raises on an unreadable or empty key file
+    store = Store(settings.data_dir, settings.sqlite_busy_timeout_s, settings.sqlite_retry_s)
     if executor is None:
         executor = make_executor(settings.executor, settings.workers, settings.data_dir,
                                  settings.job_fn, settings.warm_up, settings.dask_address)
@@ -152,6 +175,7 @@ def create_app(settings: Settings | None = None, executor: Any = None) -> FastAP
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        log_access_mode(settings, keys)
         manager.start(asyncio.get_running_loop())
         try:
             yield
@@ -164,8 +188,12 @@ def create_app(settings: Settings | None = None, executor: Any = None) -> FastAP
         description="Rigid human skeleton (15 joints) from multi-view silhouettes. "
                     "Errors are RFC 9457 problem+json.")
     app.state.settings, app.state.store, app.state.manager = settings, store, manager
+    app.state.keys = keys
     app.include_router(rigs.router)
     app.include_router(jobs.router)
+    app.include_router(job_views.router)
+    app.include_router(takes.router)
+    app.include_router(viewer.router)
     app.include_router(health.router)
     app.openapi = lambda: _custom_openapi(app)  # type: ignore[method-assign]
 
@@ -176,6 +204,17 @@ def create_app(settings: Settings | None = None, executor: Any = None) -> FastAP
     async def _problem(request: Request, exc: ProblemError):
         return JSONResponse(exc.body(), status_code=exc.status, media_type=PROBLEM_JSON,
                             headers=exc.headers)
+
+    @app.exception_handler(StorageError)
+    async def _storage(request: Request, exc: StorageError):
+        return problem_response(503, "Storage unavailable",
+                                f"the job could not be stored: {exc.reason}",
+                                slug="storage-unavailable", headers={"Retry-After": "30"})
+
+    @app.exception_handler(StoreBusy)
+    async def _busy(request: Request, exc: StoreBusy):
+        return problem_response(503, "Database busy", str(exc), slug="busy",
+                                headers={"Retry-After": "5"})
 
     @app.exception_handler(BodyTooLarge)
     async def _too_large(request: Request, exc: BodyTooLarge):

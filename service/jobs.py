@@ -27,8 +27,9 @@ from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram
 from prometheus_client.core import GaugeMetricFamily
 
 from service.models import TERMINAL
+from service.previews import save_preview, want_preview
 from service.settings import Settings
-from service.store import IdempotencyConflict, Store, now_rfc3339
+from service.store import IdempotencyConflict, StorageError, Store, StoreBusy, now_rfc3339
 
 log = logging.getLogger("hullskel.jobs")
 
@@ -56,9 +57,99 @@ class ProblemError(Exception):
         return out
 
 
+MAX_ERRORS = 50  # listed in one problem; the rest are counted
+
+
 def invalid(errors: list[dict], detail: str | None = None) -> ProblemError:
+    more = len(errors) - MAX_ERRORS
+    errors = errors[:MAX_ERRORS]
     detail = detail or "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errors)
+    if more > 0:
+        detail += f"; and {more} more"
     return ProblemError(422, "Invalid input", detail, slug="invalid-input", errors=errors)
+
+
+# --------------------------------------------------------------------------- hostile JSON
+
+MAX_JSON_DEPTH = 32  # a rig is 4 deep, params 3
+MAX_JSON_VALUES = 200_000  # a 64-camera rig is ~3,000
+
+
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(f"duplicate key {k[:64]!r} in a JSON object")
+        out[k] = v
+    return out
+
+
+def load_json(raw: str | bytes, loc: list) -> Any:
+    """Parse a JSON body or part; 400 for anything malformed, ambiguous or absurdly shaped.
+
+    Refused: invalid UTF-8 or JSON, duplicate keys, integers past Python's digit limit,
+    nesting deeper than :data:`MAX_JSON_DEPTH`, more than :data:`MAX_JSON_VALUES` values,
+    strings that are not valid Unicode (lone surrogates).  NaN and Infinity parse here and
+    are refused by the validators with the field's name (422).
+    """
+    where = ".".join(map(str, loc))
+
+    def bad(msg: str) -> ProblemError:
+        return ProblemError(400, "Malformed JSON", f"{where}: {msg}", slug="malformed",
+                            errors=[{"loc": loc, "msg": msg}])
+
+    try:
+        obj = json.loads(raw, object_pairs_hook=_no_duplicates)
+    except RecursionError:
+        raise bad(f"nested deeper than {MAX_JSON_DEPTH} levels") from None
+    except _DuplicateKey as exc:
+        raise bad(str(exc)) from None
+    except (UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError, int digit limit
+        raise bad(f"malformed JSON: {str(exc)[:200]}") from None
+    stack, count = [(obj, 1)], 0
+    while stack:
+        value, depth = stack.pop()
+        count += 1
+        if depth > MAX_JSON_DEPTH:
+            raise bad(f"nested deeper than {MAX_JSON_DEPTH} levels")
+        if count > MAX_JSON_VALUES:
+            raise bad(f"more than {MAX_JSON_VALUES} values")
+        if isinstance(value, dict):
+            for k in value:
+                if not k.isascii():
+                    _valid_unicode(k, bad)
+            stack.extend((v, depth + 1) for v in value.values())
+        elif isinstance(value, list):
+            stack.extend((v, depth + 1) for v in value)
+        elif isinstance(value, str) and not value.isascii():
+            _valid_unicode(value, bad)
+    return obj
+
+
+def _valid_unicode(text: str, bad: Any) -> None:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise bad("a string holds invalid Unicode (a lone surrogate)") from None
+
+
+def nonfinite_errors(obj: Any, loc: list, limit: int = 20) -> list[dict]:
+    """``{"loc", "msg"}`` for each NaN or +-Infinity in ``obj`` (stored JSON never holds them)."""
+    out: list[dict] = []
+    stack = [(obj, loc)]
+    while stack and len(out) < limit:
+        value, where = stack.pop()
+        if isinstance(value, float) and not math.isfinite(value):
+            out.append({"loc": where, "msg": f"must be a finite number, got {value!r}"})
+        elif isinstance(value, dict):
+            stack.extend((v, [*where, k]) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((v, [*where, i]) for i, v in enumerate(value))
+    return out
 
 
 def _json_default(obj: Any) -> Any:
@@ -101,22 +192,65 @@ def b64decode(text: Any, loc: list, errors: list) -> bytes | None:
         return None
 
 
+# PNG colour type -> (channels, allowed bit depths), PNG spec table 11.1
+_PNG_TYPES = {0: (1, (1, 2, 4, 8, 16)), 2: (3, (8, 16)), 3: (3, (1, 2, 4, 8)),
+              4: (2, (8, 16)), 6: (4, (8, 16))}
+MAX_DECODED_BYTES = 256 * 2**20  # one image as decoded (a 16384^2 8-bit grey mask)
+MAX_JOB_PIXELS = 256 * 2**20  # all of a job's silhouettes together (256 MB of masks)
+
+
 def check_png(data: bytes, width: int, height: int, loc: list) -> str | None:
     """Why ``data`` is not a usable silhouette for a ``width`` x ``height`` camera, or None.
 
-    Only the 33-byte header is read: a header claiming 60000x60000 costs nothing.
+    Nothing is decompressed: the header is checked against the camera (a header claiming
+    60000x60000 costs nothing), the decoded size against :data:`MAX_DECODED_BYTES`, and the
+    chunk structure is walked with its CRCs, so a truncated or corrupt file is refused here
+    (422) instead of failing in a worker.  Accepted: grey 1/2/4/8/16-bit, palette, grey+alpha,
+    RGB, RGBA (8/16-bit); nonzero in any colour channel is foreground, alpha is ignored.
     """
     from worker.pipeline import png_header
 
+    if not data:
+        return "empty file (0 bytes), not a PNG image"
     try:
         w, h, depth, colour = png_header(data)
     except ValueError as exc:
         return str(exc)
+    if w == 0 or h == 0:
+        return f"image is {w}x{h}: a PNG must have at least one pixel"
     if (w, h) != (width, height):
         return f"image is {w}x{h}, camera expects {width}x{height}"
-    if depth not in (1, 2, 4, 8, 16) or colour not in (0, 2, 3, 4, 6):
-        return f"unsupported PNG (bit depth {depth}, colour type {colour})"
-    return None
+    kind = _PNG_TYPES.get(colour)
+    if kind is None or depth not in kind[1] or data[26] != 0 or data[27] != 0 or data[28] > 1:
+        return (f"unsupported PNG (bit depth {depth}, colour type {colour}); send 8-bit grey "
+                "or 1-bit PNGs")
+    decoded = w * h * (3 if colour == 3 else kind[0]) * (2 if depth == 16 else 1)
+    if decoded > MAX_DECODED_BYTES:
+        return (f"image would decode to {decoded / 2**20:.0f} MiB, more than "
+                f"{MAX_DECODED_BYTES // 2**20} MiB; send an 8-bit grey or 1-bit PNG")
+    return _png_chunks_problem(data)
+
+
+def _png_chunks_problem(data: bytes) -> str | None:
+    import struct
+    import zlib
+
+    pos, idat, n = 8, False, len(data)
+    while pos + 12 <= n:
+        length = struct.unpack_from(">I", data, pos)[0]
+        ctype = data[pos + 4:pos + 8]
+        end = pos + 12 + length
+        if length > 2**31 - 1 or end > n:
+            return f"PNG is truncated (chunk {ctype.decode('latin-1')!r} runs past the end)"
+        crc = struct.unpack_from(">I", data, end - 4)[0]
+        if zlib.crc32(data[pos + 4:end - 4]) != crc:
+            return f"PNG is corrupt (bad checksum in chunk {ctype.decode('latin-1')!r})"
+        if ctype == b"IDAT":
+            idat = True
+        elif ctype == b"IEND":
+            return None if idat else "PNG has no image data (no IDAT chunk)"
+        pos = end
+    return "PNG is truncated (no IEND chunk)"
 
 
 def request_hash(kind: str, rig: dict | None, rig_id: str | None, params: dict,
@@ -159,6 +293,15 @@ class Metrics:
                                        registry=self.registry)
         self.retries = Counter("hullskel_job_retries_total", "Jobs re-run after a worker died",
                                registry=self.registry)
+        self.auth_failures = Counter("hullskel_auth_failures_total",
+                                     "Requests refused for a missing or unknown API key",
+                                     ["reason"], registry=self.registry)
+        self.storage_errors = Counter("hullskel_storage_errors_total",
+                                      "Writes refused by a full or read-only data dir/database",
+                                      registry=self.registry)
+        busy = Gauge("hullskel_sqlite_busy_retries", "Statements retried on a locked database",
+                     registry=self.registry)
+        busy.set_function(lambda: store.busy_retries)
         depth = Gauge("hullskel_queue_depth", "Jobs queued, not yet running",
                       registry=self.registry)
         depth.set_function(queue_depth)
@@ -211,6 +354,8 @@ class JobManager:
         self._queued = 0
         self._thread: threading.Thread | None = None
         self.start_error: str | None = None
+        # Results that could not be stored (disk full, read-only): retried, never dropped.
+        self._unstored: dict[str, tuple[_Running, dict, float]] = {}
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -244,23 +389,32 @@ class JobManager:
             self.start_error = f"{type(exc).__name__}: {exc}"
             log.exception("executor failed to start")
             return
-        while True:
+        while not self._stopping:
+            try:
+                self._dispatch_once()
+            except Exception:  # noqa: BLE001 - a busy/full store must not end dispatching
+                log.exception("dispatcher error; retrying in 1 s")
+                time.sleep(1.0)
+
+    def _dispatch_once(self) -> None:
+        with self._cond:
+            while not self._stopping and not self._broken and (
+                    len(self._inflight) >= self.executor.capacity or not self.executor.ready):
+                self._cond.wait(timeout=1.0)
+            if self._stopping:
+                return
+            broken = bool(self._broken)
+        if broken:
+            self._recover_pool()
+            return
+        if self._unstored:
+            self._store_unstored()
+        job_id = self.store.next_queued(set(self._inflight))
+        if job_id is None:
             with self._cond:
-                while not self._stopping and not self._broken and (
-                        len(self._inflight) >= self.executor.capacity or not self.executor.ready):
-                    self._cond.wait(timeout=1.0)
-                if self._stopping:
-                    return
-                broken = bool(self._broken)
-            if broken:
-                self._recover_pool()
-                continue
-            job_id = self.store.next_queued(set(self._inflight))
-            if job_id is None:
-                with self._cond:
-                    self._cond.wait(timeout=0.5)
-                continue
-            self._dispatch(job_id)
+                self._cond.wait(timeout=0.5)
+            return
+        self._dispatch(job_id)
 
     def _dispatch(self, job_id: str) -> None:
         try:
@@ -272,7 +426,7 @@ class JobManager:
             self._fail(job_id, 500, "Job inputs lost", f"{type(exc).__name__}: {exc}", "inputs-lost")
             return
         payload = {"kind": params.get("kind", "full"), "rig": rig, "silhouettes": pngs,
-                   "params": params, "volume": volume}
+                   "params": params, "volume": volume, "want_preview": want_preview(params)}
         running = _Running(stage_since=time.monotonic())
         with self._cond:
             self._inflight[job_id] = running
@@ -338,10 +492,42 @@ class JobManager:
             self._cond.notify_all()
         try:
             self._finish(job_id, running, outcome)
+        except (StorageError, StoreBusy) as exc:
+            # Keep the outcome and try again: the job ran, its result must not be lost.
+            self.metrics.storage_errors.inc()
+            log.error("result not stored, will retry: %s", exc, extra={"job_id": job_id})
+            with self._cond:
+                self._unstored[job_id] = (running, outcome, time.monotonic())
+                self._cond.notify_all()
         except Exception:  # noqa: BLE001 - never lose the dispatcher to one bad result
             log.exception("finishing job failed", extra={"job_id": job_id})
             self._fail(job_id, 500, "Result not stored", "the result could not be stored",
                        "internal")
+
+    def _store_unstored(self) -> None:
+        """Retry storing finished jobs; past ``storage_retry_s`` fail them with the reason."""
+        for job_id, (running, outcome, since) in list(self._unstored.items()):
+            try:
+                if time.monotonic() - since > self.settings.storage_retry_s:
+                    why = self.store.storage_problem(self.settings.min_free_bytes) or "storage error"
+                    self._fail(job_id, 507, "Result not stored",
+                               f"the job ran but its result could not be stored: {why}",
+                               "storage-unavailable")
+                else:
+                    self._finish(job_id, running, outcome)
+            except (StorageError, StoreBusy):
+                continue
+            except Exception:  # noqa: BLE001
+                log.exception("finishing job failed", extra={"job_id": job_id})
+            with self._cond:
+                self._unstored.pop(job_id, None)
+            log.info("stored a result that had waited for storage", extra={"job_id": job_id})
+        if self._unstored:
+            with self._cond:
+                self._cond.wait(timeout=1.0)
+
+    def unstored(self) -> int:
+        return len(self._unstored)
 
     def _finish(self, job_id: str, running: _Running, outcome: dict) -> None:
         now = time.monotonic()
@@ -365,6 +551,9 @@ class JobManager:
         if outcome["ok"] and not job["cancel_requested"]:
             result = dict(outcome["result"])
             volume = result.pop("volume_npz", None)
+            preview = result.pop("preview_png", None)
+            if isinstance(preview, bytes):
+                save_preview(self.store.data_dir, job_id, preview)
             done = self.store.finish_job(job_id, "succeeded", result=dumps(result), volume=volume,
                                          stage="done", progress=1.0, **extra)
             status = "succeeded"
@@ -490,12 +679,19 @@ class JobManager:
         est = self._avg_job_s * (ahead / max(1, self.executor.capacity) + 1)
         return int(min(120, max(1, math.ceil(est))))
 
-    def validate(self, sub: Submission) -> tuple[str, dict, dict, dict[str, bytes], bytes | None, str | None]:
-        """(kind, rig dict, params, pngs, volume, source job) or a 4xx ProblemError."""
-        from worker.camera import RigError, parse_rig
+    def validate(self, sub: Submission, tenant: str | None = None
+                 ) -> tuple[str, dict, dict, dict[str, bytes], bytes | None, str | None]:
+        """(kind, rig dict, params, pngs, volume, source job) or a 4xx ProblemError.
+
+        Rigs and carve jobs of other tenants do not exist here (same message as unknown ids).
+        """
+        from worker.camera import MAX_CAMERAS, RigError, parse_rig
         from worker.pipeline import InputError, parse_params
 
         errors = list(sub.errors)
+        if len(sub.pngs) > MAX_CAMERAS:
+            raise invalid([{"loc": ["silhouettes"],
+                            "msg": f"at most {MAX_CAMERAS} silhouettes, got {len(sub.pngs)}"}])
         params = sub.params if sub.params is not None else {}
         kind = "full"
         try:
@@ -508,7 +704,7 @@ class JobManager:
         volume = sub.volume
         rig_dict = sub.rig
         if sub.volume_job_id is not None:
-            src = self.store.get_job(sub.volume_job_id)
+            src = self.store.get_job(sub.volume_job_id, tenant)
             if src is None or src["kind"] != "carve":
                 errors.append({"loc": ["volume_job_id"], "msg": "no carve job with this id"})
             elif src["status"] in ("queued", "running"):
@@ -525,7 +721,7 @@ class JobManager:
         if sub.rig_id is not None:
             if rig_dict is not None and sub.volume_job_id is None:
                 errors.append({"loc": ["rig"], "msg": "give rig or rig_id, not both"})
-            stored = self.store.get_rig(sub.rig_id)
+            stored = self.store.get_rig(sub.rig_id, tenant)
             if stored is None:
                 errors.append({"loc": ["rig_id"], "msg": f"no rig with id {sub.rig_id!r}"})
             else:
@@ -540,6 +736,8 @@ class JobManager:
                 rig = parse_rig(rig_dict)
             except RigError as exc:
                 errors.extend({"loc": ["rig", *e["loc"]], "msg": e["msg"]} for e in exc.errors)
+        if not errors:  # NaN/inf where the validators do not look (extra fields)
+            errors += nonfinite_errors(rig_dict, ["rig"]) + nonfinite_errors(params, ["params"])
         pngs = sub.pngs
         if kind == "skeleton":
             pngs = {}
@@ -554,6 +752,11 @@ class JobManager:
                 except InputError as exc:
                     errors.append({"loc": exc.loc, "msg": exc.detail})
         elif rig is not None:
+            pixels = sum(c.width * c.height for c in rig.cameras)
+            if pixels > MAX_JOB_PIXELS:
+                errors.append({"loc": ["rig", "cameras"],
+                               "msg": f"{pixels / 2**20:.0f} Mpx of silhouettes in one job; at "
+                                      f"most {MAX_JOB_PIXELS // 2**20} Mpx"})
             names = set(rig.names)
             for name in sorted(set(pngs) - names):
                 errors.append({"loc": ["silhouettes", name],
@@ -571,12 +774,23 @@ class JobManager:
         assert isinstance(rig_dict, dict)
         return kind, rig_dict, params, pngs, volume, source_job
 
-    def submit(self, sub: Submission) -> tuple[dict, bool]:
-        """Validate and queue; (job, replayed).  4xx ProblemError on bad input or full queue."""
-        kind, rig, params, pngs, volume, source_job = self.validate(sub)
+    def storage_problem(self) -> str | None:
+        """Why jobs cannot be stored now, or None (probed at most once a second)."""
+        why = self.store.storage_problem(self.settings.min_free_bytes)
+        if why is None and self._unstored:
+            why = f"{len(self._unstored)} finished job(s) wait for storage to store their result"
+        return why
+
+    def submit(self, sub: Submission, tenant: str | None = None) -> tuple[dict, bool]:
+        """Validate and queue; (job, replayed).  4xx ProblemError on bad input or full queue,
+        503 when storage cannot take the job (full or read-only data dir or database)."""
+        kind, rig, params, pngs, volume, source_job = self.validate(sub, tenant)
         digest = request_hash(kind, rig, sub.rig_id, params, pngs, volume, source_job)
-        if sub.idempotency_key is not None:
-            existing = self.store.job_by_key(sub.idempotency_key)
+        key = sub.idempotency_key
+        if key is not None and tenant is not None:
+            key = f"{tenant}:{key}"  # one tenant's key never replays another's job
+        if key is not None:
+            existing = self.store.job_by_key(key)
             if existing is not None:
                 return self._replay(existing, digest)
         if self._queued >= self.settings.max_queue:
@@ -584,16 +798,30 @@ class JobManager:
             raise ProblemError(429, "Queue full", f"{self._queued} jobs are queued; try later",
                                slug="queue-full",
                                headers={"Retry-After": str(self.retry_after())})
+        per_tenant = self.settings.max_queue_per_tenant
+        if per_tenant is not None and self.store.queued_of(tenant) >= per_tenant:
+            self.metrics.rejected.labels("tenant_queue_full").inc()
+            raise ProblemError(429, "Queue full", f"you have {per_tenant} jobs queued; try later",
+                               slug="queue-full",
+                               headers={"Retry-After": str(self.retry_after(per_tenant))})
+        why = self.store.storage_problem(self.settings.min_free_bytes)
+        if why is not None:
+            self.metrics.rejected.labels("storage").inc()
+            raise StorageError(why)
         params = {**params, "kind": kind}
         try:
             job = self.store.create_job(kind=kind, rig=rig, params=params, pngs=pngs,
                                         volume=volume, source_job=source_job,
-                                        idempotency_key=sub.idempotency_key, request_hash=digest)
+                                        idempotency_key=key, request_hash=digest, tenant=tenant)
         except IdempotencyConflict as exc:
             return self._replay(exc.existing, digest)
+        except StorageError:
+            self.metrics.rejected.labels("storage").inc()
+            self.metrics.storage_errors.inc()
+            raise
         self._queued += 1
         self.metrics.submitted.inc()
-        log.info("job queued", extra={"job_id": job["id"], "kind": kind})
+        log.info("job queued", extra={"job_id": job["id"], "kind": kind, "tenant": tenant})
         with self._cond:
             self._cond.notify_all()
         return job, False
@@ -607,9 +835,9 @@ class JobManager:
         existing.pop("request_hash", None)
         return existing, True
 
-    def cancel(self, job_id: str) -> tuple[dict, bool]:
+    def cancel(self, job_id: str, tenant: str | None = None) -> tuple[dict, bool]:
         """(job, done_now).  Queued: cancelled at once; running: the worker stops at its next stage."""
-        job = self.store.get_job(job_id)
+        job = self.store.get_job(job_id, tenant)
         if job is None:
             raise ProblemError(404, "Not found", f"no job {job_id}", slug="not-found")
         if job["status"] == "cancelled":
@@ -629,19 +857,23 @@ class JobManager:
             self._ended(job_id, "cancelled")
         return self.store.get_job(job_id), True  # type: ignore[return-value]
 
-    async def wait(self, job_id: str, timeout: float) -> dict | None:
+    async def wait(self, job_id: str, timeout: float, tenant: str | None = None) -> dict | None:
         """The job once it is terminal, or after ``timeout`` seconds, whichever first."""
+        from starlette.concurrency import run_in_threadpool
+
         ev = self._waiters.get(job_id)
         if ev is None:
             ev = self._waiters[job_id] = asyncio.Event()
-        job = self.store.get_job(job_id)
+        job = await run_in_threadpool(self.store.get_job, job_id, tenant)
         if job is None or job["status"] in TERMINAL or timeout <= 0:
+            if job is None or job["status"] in TERMINAL:
+                self._waiters.pop(job_id, None)
             return job
         try:
             await asyncio.wait_for(ev.wait(), timeout)
         except TimeoutError:
             pass
-        return self.store.get_job(job_id)
+        return await run_in_threadpool(self.store.get_job, job_id, tenant)
 
 
 def _parse_ts(text: str) -> float:

@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -27,6 +27,20 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(64 * 1024 * 1024, ge=1024)
     max_wait_s: float = 30.0
     max_attempts: int = Field(2, ge=1, description="runs of a job whose worker died, retry included")
-    api_key: str | None = None
+    api_key: SecretStr | None = Field(
+        None, description="legacy single key; the same as a one-entry HULLSKEL_API_KEYS")
+    api_keys: SecretStr | None = Field(
+        None, description="comma-separated bearer tokens for /v1/*; each key is a tenant")
+    api_keys_file: Path | None = Field(None, description="one key a line (# comments)")
+    metrics_auth: bool = Field(False, description="with keys set, /metrics needs one too")
+    max_queue_per_tenant: int | None = Field(
+        None, ge=1, description="queued jobs of one tenant beyond which it gets 429")
+    min_free_bytes: int = Field(
+        64 * 1024 * 1024, ge=0, description="free space in data_dir below which jobs are refused (503)")
+    sqlite_busy_timeout_s: float = Field(5.0, gt=0, description="SQLite busy_timeout per attempt")
+    sqlite_retry_s: float = Field(
+        30.0, ge=0, description="total time a statement is retried while the database is busy")
+    storage_retry_s: float = Field(
+        300.0, ge=0, description="how long a finished job's result waits for storage to come back")
     log_level: str = "info"
     log_json: bool = True

@@ -9,11 +9,19 @@ Layout under the data dir::
 
 Inputs are written (and renamed into place) before the job's row commits, so a job that
 exists always has its inputs; a crash in between leaves only an orphan folder, swept at start.
+
+Rigs and jobs carry the ``tenant`` (API key) that made them; every read the API does passes
+its tenant and sees only that tenant's rows (``tenant=None``: auth off, every row).  A busy
+database is retried with backoff (:class:`StoreBusy` once ``retry_s`` is spent); a full or
+read-only disk or database raises :class:`StorageError`; the app answers both with 503.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
+import logging
 import os
 import shutil
 import sqlite3
@@ -28,7 +36,8 @@ SCHEMA = """
 CREATE TABLE IF NOT EXISTS rigs (
     id TEXT PRIMARY KEY,
     body TEXT NOT NULL,
-    created_at TEXT NOT NULL
+    created_at TEXT NOT NULL,
+    tenant TEXT
 );
 CREATE TABLE IF NOT EXISTS jobs (
     seq INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -51,14 +60,25 @@ CREATE TABLE IF NOT EXISTS jobs (
     inputs TEXT NOT NULL DEFAULT '[]',
     has_volume_input INTEGER NOT NULL DEFAULT 0,
     source_job TEXT,
-    has_volume INTEGER NOT NULL DEFAULT 0
+    has_volume INTEGER NOT NULL DEFAULT 0,
+    tenant TEXT
 );
 CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs (status, seq);
 CREATE TABLE IF NOT EXISTS results (
     job_id TEXT PRIMARY KEY,
     body TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS probe (pad BLOB);
 """
+# Databases made before tenants existed get the column; their rows have tenant NULL, which
+# no key sees once auth is on (and everyone sees while it is off).
+MIGRATIONS = (("rigs", "tenant", "ALTER TABLE rigs ADD COLUMN tenant TEXT"),
+              ("jobs", "tenant", "ALTER TABLE jobs ADD COLUMN tenant TEXT"))
+INDEXES = "CREATE INDEX IF NOT EXISTS jobs_by_tenant ON jobs (tenant, seq);"
+log = logging.getLogger("hullskel.store")
+# sqlite3 result codes (Python 3.11 exposes them as exc.sqlite_errorcode, extended codes too)
+_SQLITE_BUSY, _SQLITE_LOCKED = 5, 6
+_SQLITE_STORAGE = {8: "read-only", 10: "I/O error", 13: "full", 14: "cannot open"}
 
 ACTIVE = ("queued", "running")
 _JOB_COLUMNS = ("id", "kind", "status", "stage", "progress", "created_at", "started_at",
@@ -81,57 +101,199 @@ class IdempotencyConflict(Exception):
         self.existing = existing
 
 
+class StorageError(Exception):
+    """The data dir or the database cannot be written (full, read-only, gone): 503."""
+
+    def __init__(self, reason: str):
+        self.reason = reason
+        super().__init__(reason)
+
+
+class StoreBusy(Exception):
+    """The database stayed locked by another connection for longer than ``retry_s``: 503."""
+
+
+def _sqlite_code(exc: sqlite3.Error) -> int:
+    return (getattr(exc, "sqlite_errorcode", None) or 0) & 0xFF
+
+
+def _is_busy(exc: sqlite3.Error) -> bool:
+    msg = str(exc).lower()
+    return _sqlite_code(exc) in (_SQLITE_BUSY, _SQLITE_LOCKED) or "locked" in msg or "busy" in msg
+
+
+def _storage_reason(exc: BaseException) -> str | None:
+    """Why ``exc`` means storage is unusable, or None if it is some other error."""
+    if isinstance(exc, sqlite3.OperationalError):
+        kind = _SQLITE_STORAGE.get(_sqlite_code(exc))
+        msg = str(exc)
+        if kind is None and any(w in msg.lower() for w in ("readonly", "disk", "full", "open")):
+            kind = "unavailable"
+        return f"database {kind}: {msg}" if kind else None
+    if isinstance(exc, OSError):
+        name = errno.errorcode.get(exc.errno or 0, "")
+        return f"{name or type(exc).__name__}: {exc.strerror or exc}" + (
+            f" ({exc.filename})" if exc.filename else "")
+    return None
+
+
 class Store:
     """Thread-safe (one connection behind a lock; every statement is short)."""
 
-    def __init__(self, data_dir: Path):
+    def __init__(self, data_dir: Path, busy_timeout_s: float = 5.0, retry_s: float = 30.0):
         self.data_dir = Path(data_dir)
         self.inputs_dir = self.data_dir / "inputs"
         self.volumes_dir = self.data_dir / "volumes"
         for d in (self.data_dir, self.inputs_dir, self.volumes_dir):
             d.mkdir(parents=True, exist_ok=True)
+        self.retry_s = retry_s
+        self.busy_retries = 0  # statements that met a locked database and were tried again
         self._lock = threading.RLock()
         self._db = sqlite3.connect(self.data_dir / "hullskel.sqlite3", check_same_thread=False,
-                                   isolation_level=None, timeout=30)
+                                   isolation_level=None, timeout=busy_timeout_s)
         self._db.row_factory = sqlite3.Row
-        self._db.execute("PRAGMA journal_mode=WAL")
+        self._retrying(lambda: self._db.execute("PRAGMA journal_mode=WAL"))
         self._db.execute("PRAGMA synchronous=NORMAL")
-        self._db.executescript(SCHEMA)
+        self._retrying(lambda: self._db.executescript(SCHEMA))
+        for table, column, ddl in MIGRATIONS:
+            cols = {r["name"] for r in self._db.execute(f"PRAGMA table_info({table})")}
+            if column not in cols:
+                self._retrying(lambda ddl=ddl: self._db.execute(ddl))
+        self._retrying(lambda: self._db.executescript(INDEXES))
+        self._health: tuple[float, str | None] = (0.0, None)
 
     def close(self) -> None:
         with self._lock:
             self._db.close()
 
+    def _retrying(self, fn):
+        """``fn()`` under the lock, retried with backoff while the database is busy.
+
+        ``busy_timeout`` already waits inside SQLite; this outer loop also covers the busy
+        cases SQLite answers at once (a lock held across our timeout, WAL recovery) and
+        releases our own lock between tries so other threads are not stuck behind it.
+        Storage failures (full, read-only) become :class:`StorageError`.
+        """
+        deadline = time.monotonic() + self.retry_s
+        delay = 0.02
+        while True:
+            try:
+                with self._lock:
+                    return fn()
+            except sqlite3.OperationalError as exc:
+                if _is_busy(exc):
+                    if time.monotonic() + delay > deadline:
+                        raise StoreBusy(f"the database stayed locked for {self.retry_s:g} s") from exc
+                    self.busy_retries += 1
+                    time.sleep(delay)
+                    delay = min(delay * 2, 0.5)
+                    continue
+                reason = _storage_reason(exc)
+                if reason:
+                    raise StorageError(reason) from exc
+                raise
+
     def _q(self, sql: str, args: tuple = ()) -> list[sqlite3.Row]:
-        with self._lock:
-            return self._db.execute(sql, args).fetchall()
+        return self._retrying(lambda: self._db.execute(sql, args).fetchall())
 
     def _x(self, sql: str, args: tuple = ()) -> int:
-        with self._lock:
-            return self._db.execute(sql, args).rowcount
+        return self._retrying(lambda: self._db.execute(sql, args).rowcount)
+
+    def _txn(self, body):
+        """``body(db)`` in one BEGIN IMMEDIATE transaction, retried whole while busy."""
+        def run():
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                out = body(self._db)
+                self._db.execute("COMMIT")
+                return out
+            except BaseException:
+                if self._db.in_transaction:
+                    self._db.execute("ROLLBACK")
+                raise
+        return self._retrying(run)
+
+    # ------------------------------------------------------------------ storage health
+    def storage_problem(self, min_free_bytes: int = 0, max_age_s: float = 1.0) -> str | None:
+        """Why jobs cannot be stored now (low space, a dir or the database not writable), or None.
+
+        Probes for real: free space (statvfs), a file written and removed in ``inputs/`` and
+        ``volumes/``, and a row inserted into the database and rolled back.  Cached for
+        ``max_age_s`` so readiness polls and submissions cost at most one probe a second.
+        """
+        at, why = self._health
+        if time.monotonic() - at < max_age_s:
+            return why
+        why = self._probe(min_free_bytes)
+        self._health = (time.monotonic(), why)
+        return why
+
+    def _probe(self, min_free_bytes: int) -> str | None:
+        try:
+            st = os.statvfs(self.data_dir)
+            free = st.f_bavail * st.f_frsize
+        except OSError as exc:
+            return f"data dir unusable: {_storage_reason(exc)}"
+        if free < min_free_bytes:
+            return (f"data dir has {free / 2**20:.0f} MiB free, below the "
+                    f"{min_free_bytes / 2**20:.0f} MiB HULLSKEL_MIN_FREE_BYTES")
+        for d in (self.inputs_dir, self.volumes_dir):
+            probe = d / f".probe-{os.getpid()}"
+            try:
+                with open(probe, "wb") as f:
+                    f.write(b"\0" * 512)
+                    f.flush()
+                    os.fsync(f.fileno())
+                probe.unlink()
+            except OSError as exc:
+                return f"{d.name}/ not writable: {_storage_reason(exc)}"
+
+        def insert(db: sqlite3.Connection) -> None:
+            db.execute("INSERT INTO probe (pad) VALUES (zeroblob(16384))")
+            raise _Rollback()
+
+        try:
+            self._txn(insert)
+        except _Rollback:
+            pass
+        except StorageError as exc:
+            return exc.reason
+        except (StoreBusy, sqlite3.Error):
+            pass  # busy or odd: not a storage fault; real writes will say more
+        return None
+
+    def mark_storage_error(self, reason: str) -> None:
+        """A real write failed: readiness reports it until the next probe clears it."""
+        self._health = (time.monotonic(), reason)
 
     # ------------------------------------------------------------------ rigs
-    def put_rig(self, body: dict[str, Any]) -> dict[str, Any]:
+    def put_rig(self, body: dict[str, Any], tenant: str | None = None) -> dict[str, Any]:
         rig_id, created = new_id("rig"), now_rfc3339()
-        self._x("INSERT INTO rigs (id, body, created_at) VALUES (?, ?, ?)",
-                (rig_id, json.dumps(body), created))
+        self._x("INSERT INTO rigs (id, body, created_at, tenant) VALUES (?, ?, ?, ?)",
+                (rig_id, json.dumps(body), created, tenant))
         return {**body, "id": rig_id, "created_at": created}
 
-    def get_rig(self, rig_id: str) -> dict[str, Any] | None:
-        rows = self._q("SELECT * FROM rigs WHERE id = ?", (rig_id,))
+    def get_rig(self, rig_id: str, tenant: str | None = None) -> dict[str, Any] | None:
+        rows = self._q("SELECT * FROM rigs WHERE id = ? AND (? IS NULL OR tenant = ?)",
+                       (rig_id, tenant, tenant))
         if not rows:
             return None
         return {**json.loads(rows[0]["body"]), "id": rows[0]["id"],
                 "created_at": rows[0]["created_at"]}
 
-    def delete_rig(self, rig_id: str) -> bool:
-        return self._x("DELETE FROM rigs WHERE id = ?", (rig_id,)) > 0
+    def delete_rig(self, rig_id: str, tenant: str | None = None) -> bool:
+        return self._x("DELETE FROM rigs WHERE id = ? AND (? IS NULL OR tenant = ?)",
+                       (rig_id, tenant, tenant)) > 0
 
     # ------------------------------------------------------------------ jobs
     def create_job(self, *, kind: str, rig: dict, params: dict, pngs: dict[str, bytes],
                    volume: bytes | None, source_job: str | None,
-                   idempotency_key: str | None, request_hash: str | None) -> dict[str, Any]:
-        """Insert a queued job and its inputs; raise :class:`IdempotencyConflict` on a reused key."""
+                   idempotency_key: str | None, request_hash: str | None,
+                   tenant: str | None = None) -> dict[str, Any]:
+        """Insert a queued job and its inputs; raise :class:`IdempotencyConflict` on a reused key.
+
+        ``idempotency_key`` is stored as given: the caller scopes it to the tenant.
+        """
         if idempotency_key is not None:
             existing = self.job_by_key(idempotency_key)
             if existing is not None:
@@ -139,26 +301,37 @@ class Store:
         job_id = new_id("job")
         names = list(pngs)
         tmp = self.inputs_dir / f".tmp-{job_id}"
-        tmp.mkdir(parents=True)
-        for i, name in enumerate(names):
-            (tmp / f"{i}.png").write_bytes(pngs[name])
-        if volume is not None:
-            (tmp / "volume.npz").write_bytes(volume)
-        os.replace(tmp, self.inputs_dir / job_id)
+        try:
+            tmp.mkdir(parents=True)
+            for i, name in enumerate(names):
+                (tmp / f"{i}.png").write_bytes(pngs[name])
+            if volume is not None:
+                (tmp / "volume.npz").write_bytes(volume)
+            os.replace(tmp, self.inputs_dir / job_id)
+        except OSError as exc:
+            shutil.rmtree(tmp, ignore_errors=True)
+            reason = f"cannot write the job's inputs: {_storage_reason(exc)}"
+            self.mark_storage_error(reason)
+            raise StorageError(reason) from None
         try:
             self._x(
                 "INSERT INTO jobs (id, kind, status, stage, progress, created_at, rig, params, "
-                "inputs, has_volume_input, source_job, idempotency_key, request_hash) "
-                "VALUES (?, ?, 'queued', 'queued', 0, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "inputs, has_volume_input, source_job, idempotency_key, request_hash, tenant) "
+                "VALUES (?, ?, 'queued', 'queued', 0, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (job_id, kind, now_rfc3339(), json.dumps(rig), json.dumps(params),
                  json.dumps(names), int(volume is not None), source_job, idempotency_key,
-                 request_hash))
+                 request_hash, tenant))
         except sqlite3.IntegrityError:
             self.drop_inputs(job_id)
             existing = self.job_by_key(idempotency_key) if idempotency_key else None
             if existing is None:
                 raise
             raise IdempotencyConflict(existing) from None
+        except (StorageError, StoreBusy) as exc:
+            self.drop_inputs(job_id)
+            if isinstance(exc, StorageError):
+                self.mark_storage_error(exc.reason)
+            raise
         return self.get_job(job_id)  # type: ignore[return-value]
 
     def job_by_key(self, key: str) -> dict[str, Any] | None:
@@ -177,14 +350,20 @@ class Store:
         job["has_volume"] = bool(job["has_volume"])
         return job
 
-    def get_job(self, job_id: str) -> dict[str, Any] | None:
+    def get_job(self, job_id: str, tenant: str | None = None) -> dict[str, Any] | None:
+        """The job; with ``tenant`` only if that tenant made it (None: auth off, any job)."""
         cols = ", ".join(_JOB_COLUMNS)
-        rows = self._q(f"SELECT {cols} FROM jobs WHERE id = ?", (job_id,))
+        rows = self._q(f"SELECT {cols} FROM jobs WHERE id = ? AND (? IS NULL OR tenant = ?)",
+                       (job_id, tenant, tenant))
         return self._row(rows[0]) if rows else None
 
-    def list_jobs(self, status: str | None, limit: int, before_seq: int | None) -> list[dict]:
+    def list_jobs(self, status: str | None, limit: int, before_seq: int | None,
+                  tenant: str | None = None) -> list[dict]:
         cols = ", ".join(_JOB_COLUMNS)
         sql, args = f"SELECT {cols} FROM jobs WHERE 1=1", []
+        if tenant is not None:
+            sql += " AND tenant = ?"
+            args.append(tenant)
         if status:
             sql += " AND status = ?"
             args.append(status)
@@ -198,6 +377,11 @@ class Store:
     def job_rig(self, job_id: str) -> dict | None:
         rows = self._q("SELECT rig FROM jobs WHERE id = ?", (job_id,))
         return json.loads(rows[0]["rig"]) if rows else None
+
+    def queued_of(self, tenant: str | None) -> int:
+        rows = self._q("SELECT COUNT(*) AS n FROM jobs WHERE status = 'queued' AND tenant IS ?",
+                       (tenant,))
+        return int(rows[0]["n"])
 
     def job_inputs(self, job_id: str) -> tuple[dict, dict, dict[str, bytes], bytes | None]:
         """(rig, params, pngs by camera name, volume npz bytes or None) of a job."""
@@ -226,24 +410,33 @@ class Store:
         """Move an active job to a terminal status (result body is JSON text); False if it was not active."""
         if volume is not None:
             tmp = self.volumes_dir / f".tmp-{job_id}.npz"
-            tmp.write_bytes(volume)
-            os.replace(tmp, self.volumes_dir / f"{job_id}.npz")
-        with self._lock:
-            self._db.execute("BEGIN IMMEDIATE")
             try:
-                ok = self._db.execute(
-                    "UPDATE jobs SET status = ?, finished_at = ?, error = ?, has_volume = ?"
-                    + "".join(f", {k} = ?" for k in fields)
-                    + " WHERE id = ? AND status IN ('queued', 'running')",
-                    (status, now_rfc3339(), json.dumps(error) if error else None,
-                     int(volume is not None), *fields.values(), job_id)).rowcount > 0
-                if ok and result is not None:
-                    self._db.execute("INSERT OR REPLACE INTO results (job_id, body) VALUES (?, ?)",
-                                     (job_id, result))
-                self._db.execute("COMMIT")
-            except BaseException:
-                self._db.execute("ROLLBACK")
-                raise
+                tmp.write_bytes(volume)
+                os.replace(tmp, self.volumes_dir / f"{job_id}.npz")
+            except OSError as exc:
+                with contextlib.suppress(OSError):
+                    tmp.unlink(missing_ok=True)
+                reason = f"cannot write the volume: {_storage_reason(exc)}"
+                self.mark_storage_error(reason)
+                raise StorageError(reason) from None
+
+        def update(db: sqlite3.Connection) -> bool:
+            ok = db.execute(
+                "UPDATE jobs SET status = ?, finished_at = ?, error = ?, has_volume = ?"
+                + "".join(f", {k} = ?" for k in fields)
+                + " WHERE id = ? AND status IN ('queued', 'running')",
+                (status, now_rfc3339(), json.dumps(error) if error else None,
+                 int(volume is not None), *fields.values(), job_id)).rowcount > 0
+            if ok and result is not None:
+                db.execute("INSERT OR REPLACE INTO results (job_id, body) VALUES (?, ?)",
+                           (job_id, result))
+            return ok
+
+        try:
+            ok = self._txn(update)
+        except StorageError as exc:
+            self.mark_storage_error(exc.reason)
+            raise
         if not ok and volume is not None:
             (self.volumes_dir / f"{job_id}.npz").unlink(missing_ok=True)
         return ok
@@ -280,7 +473,16 @@ class Store:
             "UPDATE jobs SET status = 'queued', stage = 'queued', progress = 0, "
             "started_at = NULL, worker = NULL WHERE status = 'running'")
         active = {r["id"] for r in self._q("SELECT id FROM jobs WHERE status IN ('queued', 'running')")}
-        for folder in self.inputs_dir.iterdir():
+        try:
+            folders = list(self.inputs_dir.iterdir())
+        except OSError as exc:  # readiness will say why; the jobs' own reads will fail clearly
+            log.error("cannot sweep %s: %s", self.inputs_dir, _storage_reason(exc))
+            folders = []
+        for folder in folders:
             if folder.name not in active:
                 shutil.rmtree(folder, ignore_errors=True)
         return requeued, cancelled
+
+
+class _Rollback(Exception):
+    pass

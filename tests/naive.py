@@ -17,14 +17,15 @@ from worker.camera import Rig, parse_rig
 
 def naive_carve(
     rig: Rig, silhouettes: dict[str, np.ndarray], origin: np.ndarray, voxel_size: float,
-    shape: tuple[int, int, int],
+    shape: tuple[int, int, int], projector: str = "cv2",
 ) -> np.ndarray:
     """(nz, ny, nx) bool: per voxel centre, ``cv2.projectPoints`` in every camera.
 
     Centre of voxel (iz, iy, ix) = ``origin + voxel_size * (ix, iy, iz)``.  Occupied when
     in every camera the centre is in front (depth > 0) and its projection (u, v) lands on
-    pixel ``(floor(u + 0.5), floor(v + 0.5))`` inside the image and set.  (cv2 ignores
-    K's skew, so rigs here must have K[0, 1] == 0.)
+    pixel ``(floor(u + 0.5), floor(v + 0.5))`` inside the image and set.  cv2 ignores K's
+    skew: for skewed cameras pass ``projector="camera"`` (``Camera.project``, which
+    applies the whole K).
     """
     nz, ny, nx = shape
     iz, iy, ix = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
@@ -33,8 +34,11 @@ def naive_carve(
     inside = np.ones(len(centres), bool)
     for cam in rig.cameras:
         sil = np.asarray(silhouettes[cam.name]).astype(bool)
-        rvec = cv2.Rodrigues(cam.R)[0]
-        uv = cv2.projectPoints(centres, rvec, cam.t, cam.K, cam.dist)[0].reshape(-1, 2)
+        if projector == "cv2":
+            rvec = cv2.Rodrigues(cam.R)[0]
+            uv = cv2.projectPoints(centres, rvec, cam.t, cam.K, cam.dist)[0].reshape(-1, 2)
+        else:
+            uv = cam.project(centres)
         depth = centres @ cam.R[2] + cam.t[2]
         with np.errstate(invalid="ignore"):
             pu = np.floor(uv[:, 0] + 0.5)

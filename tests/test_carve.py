@@ -100,8 +100,15 @@ def test_subject_partly_outside_some_views():
     touching = [n for n, s in sils.items() if s[0].any() or s[-1].any() or s[:, 0].any() or s[:, -1].any()]
     assert len(touching) >= 2
     grid, raw = assert_fast_equals_naive(rig, sils, 36)
-    # voxels at the cut: some occupied voxel has a neighbour centre that leaves an image
     assert raw.sum() > 50
+    # the hull is cut at an image border: occupied centres project within a pixel of it
+    pts = grid.origin + grid.voxel_size * np.argwhere(raw)[:, ::-1]
+    gaps = []
+    for name in touching:
+        cam = rig.camera(name)
+        uv = cam.project(pts)
+        gaps.append(np.min([uv[:, 0], uv[:, 1], cam.width - 1 - uv[:, 0], cam.height - 1 - uv[:, 1]]))
+    assert min(gaps) < 1.0
 
 
 def test_full_silhouettes_carve_the_shared_frustum(subject):
@@ -322,3 +329,19 @@ def test_synthetic_body_in_distorted_ring(pose):
     ref, removed, filled = naive_clean(raw)
     np.testing.assert_array_equal(hull.occupancy, ref)
     assert hull.removed_voxels == removed and hull.filled_voxels == filled
+
+
+def test_skewed_cameras_match_camera_project():
+    """K with skew (e.g. from a decomposed P): the cell bound uses the whole K too."""
+    rng = np.random.default_rng(33)
+    rig = random_rig(rng, 6, "5")
+    d = rig.to_dict()
+    for c in d["cameras"]:
+        c["K"][0][1] = float(rng.uniform(-8.0, 8.0))
+    rig = parse_rig(d)
+    sils = render_ellipsoids(parse_rig(rig.to_dict()), random_body(rng))
+    grid = hull_grid(rig, sils, 36)
+    fast = carve_grid(rig, sils, grid)
+    slow = naive_carve(rig, sils, grid.origin, grid.voxel_size, grid.shape, projector="camera")
+    assert fast.sum() > 100
+    np.testing.assert_array_equal(fast, slow)

@@ -114,8 +114,21 @@ def test_world_coordinates_and_result():
         np.testing.assert_allclose(s.polylines[e][-1], s.nodes[b], atol=1e-9)
     res = s.to_result()
     json.dumps(res)
+    graph = s.to_graph()
+    json.dumps(graph)
+    assert len(graph["nodes"]) == len(s.nodes) and len(graph["edges"]) == len(s.edges)
     assert len(res) == len(s.edges) and all(len(pt) == 3 for line in res for pt in line)
     assert set(s.timings_s) == {"field", "critical", "streamlines"}
+
+
+def test_degenerate_volumes():
+    empty = skel(np.zeros((5, 6, 7), bool))
+    assert len(empty.nodes) == 0 and empty.to_result() == []
+    wire = np.zeros((34, 3, 3), bool)
+    wire[2:32, 1, 1] = True  # too thin for a cell or a seed: one interior point
+    s = skel(wire)
+    assert len(s.nodes) == 1 and len(s.edges) == 0 and inside_share(s, wire) == 1.0
+    assert len(s.to_result()) == 1
 
 
 def test_deterministic():

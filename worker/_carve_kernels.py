@@ -38,36 +38,6 @@ PAD_PX = 1e-6  # covers rounding differences between corner bounds and per-point
 
 
 @njit(cache=True)
-def _fg_bbox(sil: np.ndarray) -> tuple[int, int, int, int]:
-    """(x0, x1, y0, y1) inclusive foreground bounds of a (h, w) bool image, x0 = -1 if empty."""
-    h, w = sil.shape
-    x0, x1, y0, y1 = w, -1, h, -1
-    for y in range(h):
-        first = -1
-        for x in range(w):
-            if sil[y, x]:
-                first = x
-                break
-        if first < 0:
-            continue
-        last = first
-        for x in range(w - 1, first - 1, -1):
-            if sil[y, x]:
-                last = x
-                break
-        if y0 > y:
-            y0 = y
-        y1 = y
-        if first < x0:
-            x0 = first
-        if last > x1:
-            x1 = last
-    if x1 < 0:
-        return -1, -1, -1, -1
-    return x0, x1, y0, y1
-
-
-@njit(cache=True)
 def _sat_into(
     sil: np.ndarray, x0: int, y0: int, cw: int, ch: int, out: np.ndarray, bits: np.ndarray
 ) -> None:
@@ -198,29 +168,34 @@ def _box_status(
     by = r10 * lx + r11 * ly + r12 * lz + ts[c, 1]
     bz = r20 * lx + r21 * ly + r22 * lz + ts[c, 2]
     ex, ey, ez = hx - lx, hy - ly, hz - lz
-    xmin = ymin = zmin = math.inf
-    xmax = ymax = zmax = -math.inf
-    for k in range(8):
-        sx = ex if k & 1 else 0.0
-        sy = ey if k & 2 else 0.0
-        sz = ez if k & 4 else 0.0
-        X = bx + r00 * sx + r01 * sy + r02 * sz
-        Y = by + r10 * sx + r11 * sy + r12 * sz
-        Z = bz + r20 * sx + r21 * sy + r22 * sz
-        zmin = min(zmin, Z)
-        zmax = max(zmax, Z)
-        if Z > 0.0:
-            iz = 1.0 / Z  # 1 ulp from X / Z: far inside PAD_PX
-            x = X * iz
-            y = Y * iz
-            xmin = min(xmin, x)
-            xmax = max(xmax, x)
-            ymin = min(ymin, y)
-            ymax = max(ymax, y)
-    if zmax <= 0.0:
-        return OUT  # depth is linear: the whole box is behind the camera
-    if zmin <= 0.0:
+    # depth is linear over the box: its range from the edge vectors, before any division
+    z0, z1, z2 = r20 * ex, r21 * ey, r22 * ez
+    zlo = bz + min(z0, 0.0) + min(z1, 0.0) + min(z2, 0.0)
+    zhi = bz + max(z0, 0.0) + max(z1, 0.0) + max(z2, 0.0)
+    if zhi <= 0.0:
+        return OUT  # the whole box is behind the camera
+    if zlo <= 0.0:
         return SPLIT  # straddles the camera plane: no finite image bound
+    x0, x1, x2 = r00 * ex, r01 * ey, r02 * ez
+    y0, y1, y2 = r10 * ex, r11 * ey, r12 * ez
+    xmin = ymin = math.inf
+    xmax = ymax = -math.inf
+    for k in range(8):
+        fx = float(k & 1)
+        fy = float((k >> 1) & 1)
+        fz = float(k >> 2)
+        X = bx + fx * x0 + fy * x1 + fz * x2
+        Y = by + fx * y0 + fy * y1 + fz * y2
+        Z = bz + fx * z0 + fy * z1 + fz * z2
+        if not Z > 0.0:  # rounding at a grazing box: be safe
+            return SPLIT
+        iz = 1.0 / Z  # 1 ulp from X / Z: far inside PAD_PX
+        x = X * iz
+        y = Y * iz
+        xmin = min(xmin, x)
+        xmax = max(xmax, x)
+        ymin = min(ymin, y)
+        ymax = max(ymax, y)
     w = sizes[c, 0]
     h = sizes[c, 1]
     if has_dist:

@@ -9,59 +9,62 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-
 #: Below this many (point, charge) pairs the direct sum runs on one thread: waking the
 #: pool costs more than it saves, and far more when the cores are shared and busy.
 SERIAL_MAX_PAIRS = 4_000_000
 
 
-@njit(cache=True, fastmath=True, inline="always")
-def _field_at(px, py, pz, charges, force_order):
-    """Raw field at one point from every charge (see :func:`direct_field_sum`)."""
-    half = 0.5 * (force_order + 1)
-    odd = force_order % 2 == 1
-    k = (force_order + 1) // 2
+def _direct_kernel(points, cx, cy, cz, force_order, out, i):
+    """Raw field at point ``i`` from every charge (coordinates ``cx, cy, cz``) -> ``out[i]``."""
+    px = points[i, 0]
+    py = points[i, 1]
+    pz = points[i, 2]
     sx = 0.0
     sy = 0.0
     sz = 0.0
-    for j in range(charges.shape[0]):
-        dx = px - charges[j, 0]
-        dy = py - charges[j, 1]
-        dz = pz - charges[j, 2]
-        r2 = dx * dx + dy * dy + dz * dz
-        if r2 == 0.0:
-            continue
-        if odd:
-            # |d|^(n+1) = r2^k for odd n: no sqrt or pow in the inner loop
-            q = r2
-            for _ in range(k - 1):
-                q *= r2
-            w = 1.0 / q
-        else:
-            w = r2**-half
-        sx += dx * w
-        sy += dy * w
-        sz += dz * w
-    return sx, sy, sz
+    if force_order == 3:
+        # the paper's n: |d|^4 = r2 * r2, a branch-free loop the compiler vectorises
+        for j in range(cx.shape[0]):
+            dx = px - cx[j]
+            dy = py - cy[j]
+            dz = pz - cz[j]
+            r2 = dx * dx + dy * dy + dz * dz
+            w = 1.0 / (r2 * r2) if r2 > 0.0 else 0.0
+            sx += dx * w
+            sy += dy * w
+            sz += dz * w
+    else:
+        half = -0.5 * (force_order + 1)
+        for j in range(cx.shape[0]):
+            dx = px - cx[j]
+            dy = py - cy[j]
+            dz = pz - cz[j]
+            r2 = dx * dx + dy * dy + dz * dz
+            w = r2**half if r2 > 0.0 else 0.0
+            sx += dx * w
+            sy += dy * w
+            sz += dz * w
+    out[i, 0] = sx
+    out[i, 1] = sy
+    out[i, 2] = sz
+
+
+_point_sum = njit(cache=True, fastmath=True, inline="always")(_direct_kernel)
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def _direct_parallel(points, charges, force_order):
+def _direct_parallel(points, cx, cy, cz, force_order):
     out = np.zeros((points.shape[0], 3))
     for i in prange(points.shape[0]):
-        out[i, 0], out[i, 1], out[i, 2] = _field_at(
-            points[i, 0], points[i, 1], points[i, 2], charges, force_order
-        )
+        _point_sum(points, cx, cy, cz, force_order, out, i)
     return out
 
 
 @njit(cache=True, fastmath=True)
-def _direct_serial(points, charges, force_order):
+def _direct_serial(points, cx, cy, cz, force_order):
     out = np.zeros((points.shape[0], 3))
     for i in range(points.shape[0]):
-        out[i, 0], out[i, 1], out[i, 2] = _field_at(
-            points[i, 0], points[i, 1], points[i, 2], charges, force_order
-        )
+        _point_sum(points, cx, cy, cz, force_order, out, i)
     return out
 
 
@@ -82,10 +85,10 @@ def direct_field_sum(points: np.ndarray, charges: np.ndarray, force_order: int) 
     (M, 3) float64 raw (not normalised) field, ``(fx, fy, fz)``; float64 accumulation.
     """
     points = np.ascontiguousarray(points, dtype=np.float64)
-    charges = np.ascontiguousarray(charges, dtype=np.float64)
-    if points.shape[0] * charges.shape[0] <= SERIAL_MAX_PAIRS:
-        return _direct_serial(points, charges, int(force_order))
-    return _direct_parallel(points, charges, int(force_order))
+    # one contiguous array per coordinate: the inner loop streams them (SIMD)
+    cx, cy, cz = (np.ascontiguousarray(charges[:, c], dtype=np.float64) for c in range(3))
+    run = _direct_serial if len(points) * len(cx) <= SERIAL_MAX_PAIRS else _direct_parallel
+    return run(points, cx, cy, cz, int(force_order))
 
 
 @njit(cache=True)

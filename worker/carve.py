@@ -7,7 +7,9 @@ The pipeline (ALGORITHM.md section 1):
    Without distortion this is the intersection of pyramids (4 planes per camera), a
    convex polytope whose bounding box is found exactly by enumerating its vertices.  With
    distortion each 2-D box is first mapped to normalised camera coordinates (its border is
-   undistorted, then the box is widened by 2 %), which can only enlarge the volume.
+   undistorted, then the box is widened by 2 %), which can only enlarge the volume.  (Only
+   the principal branch of the distortion model counts: points far outside the field of
+   view that strong barrel distortion folds back into the image are not in the volume.)
 3. Subject box: a conservative coarse carve of the capture volume, done as one
    branch-and-bound per face of the box (octree cells, summed-area tables, interval bounds
    on the distortion), gives the bounding box of the hull itself.  Stray foreground
@@ -43,12 +45,14 @@ from worker.camera import Rig, camera_arrays
 
 MARGIN = 2  # empty voxels around the subject box on every side
 BLOCK = 16  # voxels a side of the octree roots (the unit of parallel work)
-LEAF = 4  # cells at most this many voxels a side test every centre (a cell test costs ~4 point tests)
+LEAF = 2  # cells at most this many voxels a side test every centre (measured best)
 MAX_RESOLUTION = 1024
 # Grids smaller than this carve on one thread: below it (128 is ~0.5 M voxels) the work is
 # a few ms, and on a busy 2-core machine a parallel region's start and barrier cost more.
 PARALLEL_MIN_VOXELS = 2_000_000
 _MAX_POLY_CAMERAS = 12  # the capture box from a subset of cameras is still a valid bound
+# The policy ALGORITHM.md asks results to state, in words a warning can quote.
+OUT_OF_VIEW_POLICY = "a voxel whose centre falls outside any camera's image is carved away"
 
 
 class CarveError(ValueError):

@@ -42,24 +42,34 @@ def trilinear(field: np.ndarray, x: float, y: float, z: float) -> tuple[float, f
     ix, tx = _floor_cell(x, nx)
     iy, ty = _floor_cell(y, ny)
     iz, tz = _floor_cell(z, nz)
-    out = np.zeros(3)
+    # the eight weights once; no temporary arrays (this runs 4x per RK4 step)
+    w000 = (1 - tx) * (1 - ty) * (1 - tz)
+    w001 = tx * (1 - ty) * (1 - tz)
+    w010 = (1 - tx) * ty * (1 - tz)
+    w011 = tx * ty * (1 - tz)
+    w100 = (1 - tx) * (1 - ty) * tz
+    w101 = tx * (1 - ty) * tz
+    w110 = (1 - tx) * ty * tz
+    w111 = tx * ty * tz
+    f0 = f1 = f2 = 0.0
     for c in range(3):
-        c000 = field[iz, iy, ix, c]
-        c001 = field[iz, iy, ix + 1, c]
-        c010 = field[iz, iy + 1, ix, c]
-        c011 = field[iz, iy + 1, ix + 1, c]
-        c100 = field[iz + 1, iy, ix, c]
-        c101 = field[iz + 1, iy, ix + 1, c]
-        c110 = field[iz + 1, iy + 1, ix, c]
-        c111 = field[iz + 1, iy + 1, ix + 1, c]
-        c00 = c000 + (c001 - c000) * tx
-        c01 = c010 + (c011 - c010) * tx
-        c10 = c100 + (c101 - c100) * tx
-        c11 = c110 + (c111 - c110) * tx
-        c0 = c00 + (c01 - c00) * ty
-        c1 = c10 + (c11 - c10) * ty
-        out[c] = c0 + (c1 - c0) * tz
-    return out[0], out[1], out[2]
+        v = (
+            w000 * field[iz, iy, ix, c]
+            + w001 * field[iz, iy, ix + 1, c]
+            + w010 * field[iz, iy + 1, ix, c]
+            + w011 * field[iz, iy + 1, ix + 1, c]
+            + w100 * field[iz + 1, iy, ix, c]
+            + w101 * field[iz + 1, iy, ix + 1, c]
+            + w110 * field[iz + 1, iy + 1, ix, c]
+            + w111 * field[iz + 1, iy + 1, ix + 1, c]
+        )
+        if c == 0:
+            f0 = v
+        elif c == 1:
+            f1 = v
+        else:
+            f2 = v
+    return f0, f1, f2
 
 
 @njit(cache=True)

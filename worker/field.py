@@ -39,12 +39,13 @@ from worker._field_kernels import (
 )
 
 #: Cost model of :func:`choose_method` (seconds), fitted to bench/skeleton.py runs on the
-#: 2-core dev box: the direct sum costs about this much per (object voxel, charge)
-#: pair (0.4-2 ns, depending on the load) ...
-DIRECT_S_PER_PAIR = 1.0e-9
+#: 2-core dev box (standing human at 128: 2.1e8 pairs in 71 ms direct; FFT boxes of
+#: 1.0e6 and 3.0e6 cells in 16 and 35-48 ms): the direct sum costs about this much per
+#: (object voxel, charge) pair ...
+DIRECT_S_PER_PAIR = 0.35e-9
 #: ... and the FFT about this much per ``P log2 P`` of its padded size ``P``, plus a
 #: fixed cost for its dozen transform calls.
-FFT_S_PER_PLOGP = 1.0e-9
+FFT_S_PER_PLOGP = 0.75e-9
 FFT_S_FIXED = 3.0e-4
 
 _WORKERS = max(1, min(2, os.cpu_count() or 1))

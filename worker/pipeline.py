@@ -320,7 +320,9 @@ def run_frame(rig: Rig, silhouettes: dict[str, np.ndarray], params: dict | Param
     p = params if isinstance(params, Params) else parse_params(params)
     progress = progress or _noop
     clock = _Clock()
-    warnings: list[str] = ["a voxel whose centre projects outside a camera's image is carved away"]
+    from worker.carve import OUT_OF_VIEW_POLICY
+
+    warnings: list[str] = [OUT_OF_VIEW_POLICY]
     progress("carving", 0.05)
     hull = carve_stage(rig, silhouettes, p)
     clock.lap("carve")
@@ -352,7 +354,8 @@ class _VolumeHull:
 def run_job(payload: dict[str, Any], progress: Progress | None = None) -> dict[str, Any]:
     """Picklable entry for pools: rig dict + PNG bytes (or a volume) -> Result dict.
 
-    A ``carve`` job's result carries ``volume_npz`` (bytes) for the service to store.
+    A ``carve`` job's result carries ``volume_npz`` (bytes) for the service to store, and
+    with ``payload["want_preview"]`` any job's carries ``preview_png`` (bytes).
     """
     progress = progress or _noop
     clock = _Clock()
@@ -377,6 +380,13 @@ def run_job(payload: dict[str, Any], progress: Progress | None = None) -> dict[s
         result = run_frame(rig, sils, p, progress)
         result["timings_ms"]["decode"] = clock.timings["decode"]
         result["timings_ms"]["total"] = round(result["timings_ms"]["total"] + clock.timings["decode"], 3)
+    if payload.get("want_preview"):  # PNG bytes for GET /v1/jobs/{id}/preview.png, run --preview
+        from worker.preview import preview_png
+
+        try:
+            result["preview_png"] = preview_png(rig, None if p.kind == "skeleton" else sils, result)
+        except Exception as exc:  # noqa: BLE001 - a picture never fails the job
+            result["warnings"].append(f"no preview: {type(exc).__name__}: {exc}")
     hull = result.pop("_hull")
     if p.kind == "carve" or payload.get("want_volume"):
         result["volume_npz"] = volume_to_npz(hull.occupancy, hull.origin, hull.voxel_size)

@@ -254,8 +254,10 @@ def _joints(seg: Segmentation, occ: np.ndarray, origin: np.ndarray, voxel: float
         c = 0.9 - 0.4 * leg.tightness if leg.linked else 0.1
         hip = hip_mid + leg_signs[i] * half * lat
         knee, k, ok2 = step_along(leg.path, hip, L["hip_knee"], leg_start[i])
+        shin = step_along(leg.path, knee, 0.5 * L["knee_ankle"], k)[0]
         ankle, k, ok3 = step_along(leg.path, knee, L["knee_ankle"], k)
         leg_joints.append({"hip": hip, "knee": knee, "ankle": ankle, "sign": leg_signs[i],
+                           "shin": shin, "bent": ok2,
                            "conf": (c, c * (1 if ok2 else .4), c * (1 if ok3 else .4)),
                            "path": leg.path})
 
@@ -305,6 +307,9 @@ def _nearest(path: np.ndarray, p: np.ndarray) -> int:
     return int(np.argmin(np.linalg.norm(path - p, axis=1)))
 
 
+CORNER = False
+
+
 def _bend(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Offset ``(3,)`` of ``b`` from the line through ``a`` and ``c`` (a limb's bend)."""
     u = c - a
@@ -342,13 +347,17 @@ def _facing(leg_joints: list[dict], arm_joints: list[dict], occ: np.ndarray,
         path = lj["path"]
         corner, _, ok = step_along(path[::-1], path[-1], 0.12 * height)
         g = across(path[-1] - corner) if ok else np.zeros(3)
-        if np.linalg.norm(g) > 0.03 * height:
+        if np.linalg.norm(g) > 0.03 * height and np.linalg.norm(f) > FACING_CUES["foot"][1] * height:
             f = f + 0.03 * height * unit(g)
         total += w_f * _soft(f, f_f * height)
-        total += w_k * _soft(across(_bend(lj["hip"], lj["knee"], lj["ankle"])), f_k * height)
+        # The knee's bend, measured mid-shin (an ankle placed too far would slide into the
+        # foot and fake a backward bend).
+        if lj["bent"]:
+            total += w_k * _soft(across(_bend(lj["hip"], lj["knee"], lj["shin"])), f_k * height)
     for aj in arm_joints:
-        total -= w_e * _soft(across(_bend(aj["shoulder"], aj["elbow"], aj["wrist"])),
-                             f_e * height)
+        if aj["bent"]:
+            total -= w_e * _soft(across(_bend(aj["shoulder"], aj["elbow"], aj["fore"])),
+                                 f_e * height)
     score = float(total @ forward_axis)
     conf = math.tanh(abs(score) / (0.03 * height))
     if hint is not None:
@@ -382,7 +391,8 @@ def _arm_joints(arm: Limb, part: np.ndarray, sign: float, lat: np.ndarray, neck:
     k = _nearest(part, sh)
     path = np.concatenate([[sh], part[k + 1:]]) if k + 1 < len(part) else np.stack([sh, part[-1]])
     el, k, ok2 = step_along(path, sh, L["shoulder_elbow"])
+    fore = step_along(path, el, 0.5 * L["elbow_wrist"], k)[0]
     wr, k, ok3 = step_along(path, el, L["elbow_wrist"], k)
-    return {"shoulder": sh, "elbow": el, "wrist": wr, "sign": sign,
+    return {"shoulder": sh, "elbow": el, "wrist": wr, "sign": sign, "fore": fore, "bent": ok3,
             "conf": (c, c * (1 if ok2 else .4), c * (1 if ok3 else .4)),
             "path": np.concatenate([[neck], path])}

@@ -110,18 +110,66 @@ def _near(points: np.ndarray, path: np.ndarray, radius: float) -> np.ndarray:
     return d < radius
 
 
+#: A linked path longer than this many times its chord (plus a few point spacings) has
+#: wandered through a tangle (loops round tunnels and phantom volumes); the geodesic
+#: shortest path replaces it.
+MAX_TORTUOSITY = 1.6
+
+
 class _Linker:
     def __init__(self, points: np.ndarray, nbrs: Neighbours, goal: int, spacing: float):
         self.points, self.nbrs, self.goal = points, nbrs, goal
+        self.spacing = spacing
         self.dist_range = (1.6 * spacing, nbrs.radius)
+        self._pairs: np.ndarray | None = None
+        self._weights = np.zeros(0)
 
     def __call__(self, start: int, blocked: np.ndarray | None = None) -> LinkResult:
         if blocked is not None:
             blocked = blocked.copy()
             blocked[self.goal] = False
             blocked[start] = False
-        return adaptive_link(self.points, self.nbrs, start, self.goal, self.dist_range,
-                             blocked=blocked)
+        res = adaptive_link(self.points, self.nbrs, start, self.goal, self.dist_range,
+                            blocked=blocked)
+        chord = float(np.linalg.norm(self.points[start] - self.points[self.goal]))
+        limit = MAX_TORTUOSITY * chord + 4.0 * self.spacing
+        if res.ok and arc_length(self.points[res.path])[-1] <= limit:
+            return res
+        geo = self.geodesic(start, blocked)
+        if len(geo) and (not res.ok or arc_length(self.points[geo])[-1]
+                         < arc_length(self.points[res.path])[-1]):
+            return LinkResult(geo, self.dist_range[1], math.pi, 1.0)
+        return res
+
+    def geodesic(self, start: int, blocked: np.ndarray | None) -> np.ndarray:
+        """Shortest path ``(M,)`` start..goal over the linking neighbourhoods (Dijkstra);
+        a hop of length d costs ``d (1 + (d / 3 spacings)^2)``, so gaps are crossed only
+        where the skeleton has one."""
+        from scipy.sparse.csgraph import dijkstra
+
+        n = len(self.points)
+        if self._pairs is None:
+            rows = np.repeat(np.arange(n), self.nbrs.idx.shape[1])
+            cols = self.nbrs.idx.ravel()
+            d = self.nbrs.dist.ravel()
+            ok = cols >= 0
+            w = d[ok] * (1.0 + (d[ok] / (3.0 * self.spacing)) ** 2)
+            self._pairs = np.column_stack([rows[ok], cols[ok]])
+            self._weights = w + 1e-9
+        pairs, w = self._pairs, self._weights
+        if blocked is not None:
+            keep = ~(blocked[pairs[:, 0]] | blocked[pairs[:, 1]])
+            pairs, w = pairs[keep], w[keep]
+        if len(pairs) == 0:
+            return np.zeros(0, np.int64)
+        g = coo_matrix((w, (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
+        dist, pred = dijkstra(g, directed=False, indices=start, return_predecessors=True)
+        if not np.isfinite(dist[self.goal]):
+            return np.zeros(0, np.int64)
+        path = [self.goal]
+        while path[-1] != start:
+            path.append(int(pred[path[-1]]))
+        return np.asarray(path[::-1], dtype=np.int64)
 
 
 def segment_skeleton(

@@ -152,6 +152,13 @@ class CurveSkeleton:
         parts = [self.nodes] + list(self.polylines)
         return np.concatenate(parts, axis=0) if parts else np.zeros((0, 3))
 
+    def to_graph(self) -> dict[str, list]:
+        """JSON-able graph: ``{"nodes": [[x, y, z], ...], "edges": [[a, b], ...]}`` (world)."""
+        return {
+            "nodes": [[float(v) for v in p] for p in self.nodes],
+            "edges": [[int(a), int(b)] for a, b in self.edges],
+        }
+
     def to_result(self) -> list[list[list[float]]]:
         """Polylines as nested lists ``[[x, y, z], ...]`` (API.md ``curve_skeleton``).
 
@@ -350,7 +357,7 @@ def _build_graph(traces, cpos: np.ndarray) -> _Graph:
             if hi == len(pts) - 1:
                 key, p = end_key(pid) if kind != END_SKELETON else point_key(ref, index)
             else:
-                key, p = ("j", pid, hi), pts[hi]
+                key, p = point_key(pid, hi)
             b = node(key, p)
             seg = pts[lo : hi + 1]
             if len(seg) >= 2 and not (prev == b and _polyline_length(seg) < 2.0):
@@ -503,13 +510,10 @@ def _bridge_components(g: _Graph, inside: np.ndarray) -> None:
         if len(path) == 0:
             return  # no inside path (cannot happen for one connected volume)
         lookup = dict(zip(flat.tolist(), owner.tolist(), strict=True))
-
-        def at(v: np.ndarray) -> tuple[int, int]:
-            k = lookup[int(np.ravel_multi_index(tuple(v), shape))]
-            return int(edge_id[k]), int(point_id[k])
-
-        e0, i0 = at(path[0])
-        e1, i1 = at(path[-1])
+        k0 = lookup[int(np.ravel_multi_index(tuple(path[0]), shape))]
+        k1 = lookup[int(np.ravel_multi_index(tuple(path[-1]), shape))]
+        e0, i0 = int(edge_id[k0]), int(point_id[k0])
+        e1, i1 = int(edge_id[k1]), int(point_id[k1])
         n1 = _split_edge(g, e1, i1)
         n0 = _split_edge(g, e0, i0) if e0 != e1 else n1
         line = np.vstack([g.pos[n0][None], path[1:-1, ::-1].astype(np.float64), g.pos[n1][None]])
@@ -599,6 +603,11 @@ def trace_skeleton(
     if not used and g.pos:
         # a blob: the skeleton is its most interior node
         used = [int(np.argmax(_radii(np.array(g.pos), charges)))]
+    if not g.pos and fld.inside.any():
+        # too thin for any cell or seed (a wire): its most interior voxel stands for it
+        vox = np.argwhere(fld.inside)[:, ::-1].astype(np.float64)
+        g.pos.append(vox[int(np.argmax(_radii(vox, charges)))])
+        used = [0]
     remap = {n: i for i, n in enumerate(used)}
     nodes_v = np.array([g.pos[n] for n in used], dtype=np.float64).reshape(-1, 3)
     items = sorted(g.edges.items())

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import hmac
-
-from fastapi import Request
+from fastapi import Depends, Request
+from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
 from service.jobs import JobManager, ProblemError
 from service.models import Problem
@@ -12,11 +11,12 @@ from service.store import Store
 
 PROBLEMS = {
     400: {"model": Problem, "description": "malformed request"},
-    401: {"model": Problem, "description": "missing credentials (when an API key is set)"},
-    403: {"model": Problem, "description": "wrong credentials"},
-    404: {"model": Problem, "description": "unknown id"},
+    401: {"model": Problem, "description": "missing credentials (when API keys are set)"},
+    403: {"model": Problem, "description": "unknown API key"},
+    404: {"model": Problem, "description": "unknown id (or another tenant's)"},
     413: {"model": Problem, "description": "body too large"},
     415: {"model": Problem, "description": "unsupported media type"},
+    503: {"model": Problem, "description": "storage full/read-only or database busy (Retry-After)"},
 }
 
 
@@ -33,17 +33,41 @@ def is_json(request: Request) -> bool:
     return mt == "application/json" or (mt.startswith("application/") and mt.endswith("+json"))
 
 
-def authorize(request: Request) -> None:
-    """With ``HULLSKEL_API_KEY`` set: ``Authorization: Bearer KEY`` or ``X-API-Key: KEY``."""
-    key = request.app.state.settings.api_key
-    if not key:
-        return
-    given = request.headers.get("x-api-key")
-    auth = request.headers.get("authorization", "")
-    if given is None and auth.lower().startswith("bearer "):
-        given = auth[7:].strip()
+_bearer = HTTPBearer(auto_error=False, description="an API key (HULLSKEL_API_KEYS)")
+_api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False,
+                               description="the same key, for clients that cannot set Authorization")
+
+
+def authorize(request: Request,
+              bearer: HTTPAuthorizationCredentials | None = Depends(_bearer),
+              header_key: str | None = Depends(_api_key_header)) -> str | None:
+    """The caller's tenant (None while no keys are configured: everyone sees everything).
+
+    With keys: ``Authorization: Bearer KEY`` (or ``X-API-Key: KEY``); none -> 401, an unknown
+    key -> 403.  The key is never logged; the tenant id (a digest prefix) may be.
+    """
+    keys = request.app.state.keys
+    if not keys.enabled:
+        return None
+    given = header_key if header_key is not None else (bearer.credentials if bearer else None)
+    metrics = request.app.state.manager.metrics
     if not given:
-        raise ProblemError(401, "Unauthorized", "an API key is required", slug="unauthorized",
+        metrics.auth_failures.labels("missing").inc()
+        raise ProblemError(401, "Unauthorized", "an API key is required: "
+                           "send 'Authorization: Bearer <key>'", slug="unauthorized",
                            headers={"WWW-Authenticate": "Bearer"})
-    if not hmac.compare_digest(given.encode(), key.encode()):
-        raise ProblemError(403, "Forbidden", "wrong API key", slug="forbidden")
+    tenant = keys.tenant_of(given)
+    if tenant is None:
+        metrics.auth_failures.labels("unknown").inc()
+        raise ProblemError(403, "Forbidden", "unknown API key", slug="forbidden",
+                           headers={"WWW-Authenticate": 'Bearer error="invalid_token"'})
+    request.state.tenant = tenant
+    return tenant
+
+
+def authorize_metrics(request: Request,
+                      bearer: HTTPAuthorizationCredentials | None = Depends(_bearer),
+                      header_key: str | None = Depends(_api_key_header)) -> None:
+    """``/metrics`` needs a key only with ``HULLSKEL_METRICS_AUTH=true`` (and keys set)."""
+    if request.app.state.settings.metrics_auth:
+        authorize(request, bearer, header_key)

@@ -13,7 +13,7 @@ from fastapi.responses import FileResponse
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
-from service.jobs import ProblemError, Submission, b64decode, dumps
+from service.jobs import ProblemError, Submission, b64decode, dumps, load_json
 from service.models import Job, JobList, JobStatus, Problem, Result
 from service.routes.common import PROBLEMS, authorize, is_json, manager_of, store_of
 
@@ -65,11 +65,22 @@ def _json_response(body: Any, status: int = 200, headers: dict | None = None) ->
 
 
 def _load_json(raw: str | bytes, loc: list, sub: Submission) -> Any:
+    return load_json(raw, loc)
+
+
+def _text(data: bytes | str, loc: list, sub: Submission) -> str | None:
+    if isinstance(data, bytes):
+        try:
+            data = data.decode("utf-8")
+        except UnicodeDecodeError:
+            sub.errors.append({"loc": loc, "msg": "must be UTF-8 text"})
+            return None
     try:
-        return json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ProblemError(400, "Malformed JSON", f"{'.'.join(loc)}: {exc}", slug="malformed",
-                           errors=[{"loc": loc, "msg": f"malformed JSON: {exc}"}]) from None
+        data.encode("utf-8")
+    except UnicodeEncodeError:
+        sub.errors.append({"loc": loc, "msg": "must be valid Unicode text"})
+        return None
+    return data
 
 
 async def _parse_multipart(request: Request) -> Submission:
@@ -93,18 +104,23 @@ async def _parse_multipart(request: Request) -> Submission:
                                        "msg": "more than one silhouette for this camera"})
                 else:
                     sub.pngs[name] = data  # type: ignore[assignment]
-            elif key == "rig":
-                sub.rig = _load_json(data, ["rig"], sub)
-            elif key == "params":
-                sub.params = _load_json(data, ["params"], sub)
-            elif key == "rig_id":
-                sub.rig_id = data.decode() if isinstance(data, bytes) else data
-            elif key == "volume_job_id":
-                sub.volume_job_id = data.decode() if isinstance(data, bytes) else data
+            elif key in ("rig", "params"):
+                if getattr(sub, key) is not None:
+                    sub.errors.append({"loc": [key], "msg": "given more than once"})
+                setattr(sub, key, _load_json(data, [key], sub))
+            elif key in ("rig_id", "volume_job_id"):
+                if getattr(sub, key) is not None:
+                    sub.errors.append({"loc": [key], "msg": "given more than once"})
+                setattr(sub, key, _text(data, [key], sub))
             elif key == "volume":
-                sub.volume = data if isinstance(data, bytes) else data.encode("latin-1")
+                if not is_file:
+                    sub.errors.append({"loc": ["volume"], "msg": "must be a file part (.npz)"})
+                elif sub.volume is not None:
+                    sub.errors.append({"loc": ["volume"], "msg": "given more than once"})
+                else:
+                    sub.volume = data  # type: ignore[assignment]
             else:
-                sub.errors.append({"loc": [key], "msg": "unknown form field"})
+                sub.errors.append({"loc": [key[:64]], "msg": "unknown form field"})
     finally:
         await form.close()
     return sub
@@ -117,6 +133,8 @@ def _parse_json(raw: bytes) -> Submission:
         raise ProblemError(422, "Invalid input", "the body must be a JSON object",
                            slug="invalid-input", errors=[{"loc": ["body"], "msg": "must be an object"}])
     sub.rig, sub.params = body.get("rig"), body.get("params")
+    from worker.camera import MAX_CAMERAS
+
     for key in ("rig_id", "volume_job_id"):
         if body.get(key) is not None:
             if not isinstance(body[key], str):
@@ -126,6 +144,10 @@ def _parse_json(raw: bytes) -> Submission:
     sils = body.get("silhouettes") or {}
     if not isinstance(sils, dict):
         sub.errors.append({"loc": ["silhouettes"], "msg": "must map camera name -> base64 PNG"})
+        sils = {}
+    if len(sils) > MAX_CAMERAS:
+        sub.errors.append({"loc": ["silhouettes"],
+                           "msg": f"at most {MAX_CAMERAS} silhouettes, got {len(sils)}"})
         sils = {}
     for name, text in sils.items():
         data = b64decode(text, ["silhouettes", name], sub.errors)
@@ -142,51 +164,63 @@ def _parse_json(raw: bytes) -> Submission:
                         409: {"model": Problem, "description": "the carve job is not done"}})
 async def submit_job(request: Request,
                      idempotency_key: str | None = Header(None, alias="Idempotency-Key",
-                                                          max_length=255)):
+                                                          max_length=255),
+                     tenant: str | None = Depends(authorize)):
     """Queue one frame.  ``params.kind``: ``full`` (default), ``carve`` or ``skeleton``."""
     mt = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if mt == "multipart/form-data":
         sub = await _parse_multipart(request)
     elif is_json(request):
-        sub = _parse_json(await request.body())
+        sub = await run_in_threadpool(_parse_json, await request.body())
     else:
         raise ProblemError(415, "Unsupported media type",
                            "send multipart/form-data or application/json",
                            slug="unsupported-media-type")
     sub.idempotency_key = idempotency_key
     manager = manager_of(request)
-    job, replayed = await run_in_threadpool(manager.submit, sub)
+    job, replayed = await run_in_threadpool(manager.submit, sub, tenant)
     headers = {"Location": f"/v1/jobs/{job['id']}", "Retry-After": str(manager.retry_after())}
     if replayed:
         headers["Idempotent-Replayed"] = "true"
-    return _json_response(job_view(job, store_of(request)), 202, headers)
+    view = await run_in_threadpool(job_view, job, store_of(request))
+    return _json_response(view, 202, headers)
 
 
 @router.get("", response_model=JobList)
 async def list_jobs(request: Request, status: JobStatus | None = None,
-                    limit: int = Query(20, ge=1, le=100), page_token: str | None = None):
-    """Jobs, newest first; follow ``next_page_token`` for more."""
+                    limit: int = Query(20, ge=1, le=100),
+                    page_token: str | None = Query(None, max_length=64),
+                    tenant: str | None = Depends(authorize)):
+    """Jobs (the caller's own), newest first; follow ``next_page_token`` for more."""
     before = None
     if page_token:
         try:
             before = int(base64.urlsafe_b64decode(page_token.encode()).decode())
-        except (ValueError, binascii.Error, UnicodeDecodeError):
+            if not 0 < before < 2**63:
+                raise ValueError("out of range")
+        except (ValueError, binascii.Error, UnicodeError):
             raise ProblemError(400, "Bad page token", "page_token is not one this server gave",
                                slug="malformed",
                                errors=[{"loc": ["query", "page_token"], "msg": "invalid"}]) from None
     store = store_of(request)
-    rows = await run_in_threadpool(store.list_jobs, status, limit + 1, before)
-    token = None
-    if len(rows) > limit:
-        rows = rows[:limit]
-        token = base64.urlsafe_b64encode(str(rows[-1]["seq"]).encode()).decode()
-    return _json_response({"jobs": [job_view(r, store) for r in rows], "next_page_token": token})
+
+    def page() -> tuple[list[dict], str | None]:
+        rows = store.list_jobs(status, limit + 1, before, tenant)
+        token = None
+        if len(rows) > limit:
+            rows = rows[:limit]
+            token = base64.urlsafe_b64encode(str(rows[-1]["seq"]).encode()).decode()
+        return [job_view(r, store) for r in rows], token
+
+    views, token = await run_in_threadpool(page)
+    return _json_response({"jobs": views, "next_page_token": token})
 
 
-def _get(request: Request, job_id: str) -> dict:
-    job = store_of(request).get_job(job_id)
+async def _get(request: Request, job_id: str, tenant: str | None) -> dict:
+    """The job if the caller's tenant made it; 404 alike for unknown and foreign ids."""
+    job = await run_in_threadpool(store_of(request).get_job, job_id, tenant)
     if job is None:
-        raise ProblemError(404, "Not found", f"no job {job_id}", slug="not-found")
+        raise ProblemError(404, "Not found", f"no job {job_id[:128]}", slug="not-found")
     return job
 
 
@@ -194,21 +228,24 @@ def _get(request: Request, job_id: str) -> dict:
 async def get_job(request: Request, job_id: str,
                   wait: float | None = Query(None, ge=0,
                                              description="hold up to this many seconds (max 30) "
-                                                         "until the job is done")):
-    job = _get(request, job_id)
+                                                         "until the job is done"),
+                  tenant: str | None = Depends(authorize)):
+    job = await _get(request, job_id, tenant)
     manager = manager_of(request)
     if wait:
-        job = await manager.wait(job_id, min(wait, request.app.state.settings.max_wait_s)) or job
+        job = await manager.wait(job_id, min(wait, request.app.state.settings.max_wait_s),
+                                 tenant) or job
     headers = None
     if job["status"] in ("queued", "running"):
         headers = {"Retry-After": str(manager.retry_after())}
-    return _json_response(job_view(job, store_of(request)), 200, headers)
+    view = await run_in_threadpool(job_view, job, store_of(request))
+    return _json_response(view, 200, headers)
 
 
 @router.get("/{job_id}/result", response_model=Result,
             responses={409: {"model": Problem, "description": "the job has not succeeded"}})
-async def get_result(request: Request, job_id: str):
-    job = _get(request, job_id)
+async def get_result(request: Request, job_id: str, tenant: str | None = Depends(authorize)):
+    job = await _get(request, job_id, tenant)
     if job["status"] != "succeeded":
         headers = None
         if job["status"] in ("queued", "running"):
@@ -216,16 +253,17 @@ async def get_result(request: Request, job_id: str):
         raise ProblemError(409, "Result not available", f"job {job_id} is {job['status']}",
                            slug="not-ready", headers=headers, job_status=job["status"],
                            job_error=job["error"])
-    return Response(store_of(request).result_text(job_id) or "{}", media_type="application/json")
+    text = await run_in_threadpool(store_of(request).result_text, job_id)
+    return Response(text or "{}", media_type="application/json")
 
 
 @router.get("/{job_id}/volume", response_class=FileResponse,
             responses={200: {"content": {"application/octet-stream": {}},
                              "description": ".npz: occupancy bool [nz,ny,nx], origin, voxel_size"},
                        409: {"model": Problem, "description": "no volume (yet)"}})
-async def get_volume(request: Request, job_id: str):
+async def get_volume(request: Request, job_id: str, tenant: str | None = Depends(authorize)):
     """A carve job's volume as ``.npz`` (as ``hullskel run --volume`` writes)."""
-    job = _get(request, job_id)
+    job = await _get(request, job_id, tenant)
     if job["status"] != "succeeded" or not job["has_volume"]:
         raise ProblemError(409, "Volume not available",
                            f"job {job_id} is {job['status']} ({job['kind']} job)"
@@ -238,7 +276,8 @@ async def get_volume(request: Request, job_id: str):
 @router.delete("/{job_id}", response_model=Job,
                responses={202: {"model": Job, "description": "cancel requested, job running"},
                           409: {"model": Problem, "description": "already finished"}})
-async def cancel_job(request: Request, job_id: str):
+async def cancel_job(request: Request, job_id: str, tenant: str | None = Depends(authorize)):
     """Cancel a queued job (200) or a running one (202: it stops at its next stage)."""
-    job, done = await run_in_threadpool(manager_of(request).cancel, job_id)
-    return _json_response(job_view(job, store_of(request)), 200 if done else 202)
+    job, done = await run_in_threadpool(manager_of(request).cancel, job_id, tenant)
+    view = await run_in_threadpool(job_view, job, store_of(request))
+    return _json_response(view, 200 if done else 202)

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import json
-
 from fastapi import APIRouter, Depends, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from service.jobs import ProblemError, invalid
+from service.jobs import ProblemError, invalid, load_json, nonfinite_errors
 from service.models import Problem, RigOut
 from service.routes.common import PROBLEMS, authorize, is_json, store_of
 
@@ -20,10 +18,11 @@ async def read_json(request: Request) -> object:
         raise ProblemError(415, "Unsupported media type", "send application/json",
                            slug="unsupported-media-type")
     raw = await request.body()
-    try:
-        return json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ProblemError(400, "Malformed JSON", str(exc), slug="malformed") from None
+    return await run_in_threadpool(load_json, raw, ["body"])
+
+
+def _not_found(rig_id: str) -> ProblemError:
+    return ProblemError(404, "Not found", f"no rig {rig_id}", slug="not-found")
 
 
 @router.post(
@@ -31,7 +30,8 @@ async def read_json(request: Request) -> object:
     openapi_extra={"requestBody": {"required": True, "content": {
         "application/json": {"schema": {"$ref": "#/components/schemas/Rig"}}}}},
     responses={422: {"model": Problem, "description": "invalid rig"}})
-async def create_rig(request: Request, response: Response):
+async def create_rig(request: Request, response: Response,
+                     tenant: str | None = Depends(authorize)):
     """Register a rig; it is validated exactly as a job's rig would be."""
     from worker.camera import RigError, parse_rig
 
@@ -40,21 +40,24 @@ async def create_rig(request: Request, response: Response):
         parse_rig(body)
     except RigError as exc:
         raise invalid(exc.errors) from None
-    rig = await run_in_threadpool(store_of(request).put_rig, body)
+    bad = nonfinite_errors(body, [])
+    if bad:
+        raise invalid(bad)
+    rig = await run_in_threadpool(store_of(request).put_rig, body, tenant)
     response.headers["Location"] = f"/v1/rigs/{rig['id']}"
     return rig
 
 
 @router.get("/{rig_id}", response_model=RigOut)
-async def get_rig(rig_id: str, request: Request):
-    rig = store_of(request).get_rig(rig_id)
+async def get_rig(rig_id: str, request: Request, tenant: str | None = Depends(authorize)):
+    rig = await run_in_threadpool(store_of(request).get_rig, rig_id, tenant)
     if rig is None:
-        raise ProblemError(404, "Not found", f"no rig {rig_id}", slug="not-found")
+        raise _not_found(rig_id)
     return rig
 
 
 @router.delete("/{rig_id}", status_code=204, response_class=Response)
-async def delete_rig(rig_id: str, request: Request):
-    if not store_of(request).delete_rig(rig_id):
-        raise ProblemError(404, "Not found", f"no rig {rig_id}", slug="not-found")
+async def delete_rig(rig_id: str, request: Request, tenant: str | None = Depends(authorize)):
+    if not await run_in_threadpool(store_of(request).delete_rig, rig_id, tenant):
+        raise _not_found(rig_id)
     return Response(status_code=204)

@@ -1,0 +1,456 @@
+"""Takes: a sequence of frames of one rig, each frame a job, read back as joint tracks.
+
+A take holds its rig (a copy, so deleting the rig later does not break it), the params
+every frame's job starts from, the frame rate, the filter and the segment-length policy.
+Frames are ordered by ``slot``: the frame ``index`` when given, else
+``round(timestamp * fps)``.  What the take adds on top of its jobs (worker.tracks does the
+arithmetic; this module stores and orchestrates):
+
+- **left/right consistency**: after the jobs finish, each frame keeps or swaps its leg
+  labels and (independently) its arm labels, whichever is nearer the previous frame.
+- **held segment lengths**: once the first ``hold_segment_lengths`` frames (in slot order,
+  skipping failed ones) have succeeded, their median segment lengths are frozen and given
+  to every later frame's job as ``params.subject.segment_lengths``.  Frames submitted
+  before that ran without them; each frame says whether it had them.
+- **filtering**: an optional zero-phase Butterworth low-pass of each joint coordinate
+  (default 6 Hz, order 4, as Pose2Sim/FreeMoCap).
+
+Tables live in the store's SQLite file (own connection, own ``CREATE TABLE IF NOT EXISTS``).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import sqlite3
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from service.jobs import ProblemError, invalid
+from service.models import TERMINAL
+from service.store import new_id, now_rfc3339
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS takes (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    id TEXT NOT NULL UNIQUE,
+    tenant TEXT,
+    rig_id TEXT,
+    rig TEXT NOT NULL,
+    params TEXT NOT NULL,
+    fps REAL NOT NULL,
+    filter TEXT,
+    hold_after INTEGER NOT NULL,
+    segment_lengths TEXT,
+    segment_lengths_from TEXT,
+    created_at TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS take_frames (
+    take_id TEXT NOT NULL,
+    slot INTEGER NOT NULL,
+    frame_index INTEGER,
+    timestamp REAL,
+    job_id TEXT NOT NULL,
+    held_lengths INTEGER NOT NULL DEFAULT 0,
+    joints TEXT,
+    created_at TEXT NOT NULL,
+    PRIMARY KEY (take_id, slot)
+);
+CREATE INDEX IF NOT EXISTS take_frames_by_job ON take_frames (job_id);
+"""
+
+DEFAULT_FPS = 30.0
+DEFAULT_HOLD = 3
+MAX_SLOT = 10_000_000
+DEFAULT_FILTER = {"type": "butterworth", "cutoff_hz": 6.0, "order": 4}
+
+
+class FrameExists(Exception):
+    pass
+
+
+class TakeStore:
+    """The take tables; thread-safe (one connection behind a lock, short statements)."""
+
+    def __init__(self, data_dir: Path):
+        self._lock = threading.RLock()
+        self._db = sqlite3.connect(Path(data_dir) / "hullskel.sqlite3", check_same_thread=False,
+                                   isolation_level=None, timeout=30)
+        self._db.row_factory = sqlite3.Row
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.executescript(SCHEMA)
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    def _q(self, sql: str, args: tuple = ()) -> list[sqlite3.Row]:
+        with self._lock:
+            return self._db.execute(sql, args).fetchall()
+
+    def _x(self, sql: str, args: tuple = ()) -> int:
+        with self._lock:
+            return self._db.execute(sql, args).rowcount
+
+    def create(self, *, tenant: str | None, rig_id: str | None, rig: dict, params: dict,
+               fps: float, filter: dict | None, hold_after: int) -> dict:
+        take_id = new_id("take")
+        self._x("INSERT INTO takes (id, tenant, rig_id, rig, params, fps, filter, hold_after, "
+                "created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (take_id, tenant, rig_id, json.dumps(rig), json.dumps(params), fps,
+                 json.dumps(filter) if filter else None, hold_after, now_rfc3339()))
+        return self.get(take_id, tenant)  # type: ignore[return-value]
+
+    def get(self, take_id: str, tenant: str | None) -> dict | None:
+        rows = self._q("SELECT * FROM takes WHERE id = ? AND tenant IS ?", (take_id, tenant))
+        if not rows:
+            return None
+        r = rows[0]
+        return {"id": r["id"], "tenant": r["tenant"], "rig_id": r["rig_id"],
+                "rig": json.loads(r["rig"]), "params": json.loads(r["params"]), "fps": r["fps"],
+                "filter": json.loads(r["filter"]) if r["filter"] else None,
+                "hold_after": r["hold_after"],
+                "segment_lengths": json.loads(r["segment_lengths"]) if r["segment_lengths"] else None,
+                "segment_lengths_from": json.loads(r["segment_lengths_from"])
+                if r["segment_lengths_from"] else None,
+                "created_at": r["created_at"]}
+
+    def delete(self, take_id: str, tenant: str | None) -> bool:
+        with self._lock:
+            n = self._db.execute("DELETE FROM takes WHERE id = ? AND tenant IS ?",
+                                 (take_id, tenant)).rowcount
+            if n:
+                self._db.execute("DELETE FROM take_frames WHERE take_id = ?", (take_id,))
+        return n > 0
+
+    def frames(self, take_id: str) -> list[dict]:
+        return [dict(r) for r in self._q(
+            "SELECT slot, frame_index, timestamp, job_id, held_lengths, joints, created_at "
+            "FROM take_frames WHERE take_id = ? ORDER BY slot", (take_id,))]
+
+    def frame_by_job(self, take_id: str, job_id: str) -> dict | None:
+        rows = self._q("SELECT * FROM take_frames WHERE take_id = ? AND job_id = ?", (take_id, job_id))
+        return dict(rows[0]) if rows else None
+
+    def has_slot(self, take_id: str, slot: int) -> bool:
+        return bool(self._q("SELECT 1 FROM take_frames WHERE take_id = ? AND slot = ?", (take_id, slot)))
+
+    def next_slot(self, take_id: str) -> int:
+        rows = self._q("SELECT MAX(slot) AS m FROM take_frames WHERE take_id = ?", (take_id,))
+        return 0 if rows[0]["m"] is None else rows[0]["m"] + 1
+
+    def add_frame(self, take_id: str, slot: int, index: int | None, timestamp: float | None,
+                  job_id: str, held: bool) -> None:
+        try:
+            self._x("INSERT INTO take_frames (take_id, slot, frame_index, timestamp, job_id, "
+                    "held_lengths, created_at) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    (take_id, slot, index, timestamp, job_id, int(held), now_rfc3339()))
+        except sqlite3.IntegrityError:
+            raise FrameExists() from None
+
+    def set_joints(self, take_id: str, slot: int, joints: Any) -> None:
+        self._x("UPDATE take_frames SET joints = ? WHERE take_id = ? AND slot = ?",
+                (json.dumps(joints), take_id, slot))
+
+    def hold_lengths(self, take_id: str, lengths: dict, from_slots: list[int]) -> bool:
+        return self._x("UPDATE takes SET segment_lengths = ?, segment_lengths_from = ? "
+                       "WHERE id = ? AND segment_lengths IS NULL",
+                       (json.dumps(lengths), json.dumps(from_slots), take_id)) > 0
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _number(v: Any) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def parse_filter(value: Any, fps: float, errors: list) -> dict | None:
+    """``None``/``true``: the default Butterworth; ``false``: none; a dict: checked."""
+    if value is False or value == "none":
+        return None
+    if value is None or value is True:
+        value = {}
+    if not isinstance(value, dict):
+        errors.append({"loc": ["filter"], "msg": "must be an object, true or false"})
+        return None
+    f = {**DEFAULT_FILTER, **value}
+    if f["type"] != "butterworth":
+        errors.append({"loc": ["filter", "type"], "msg": "only 'butterworth' is supported"})
+    if not _number(f["cutoff_hz"]) or not 0 < f["cutoff_hz"] < fps / 2:
+        errors.append({"loc": ["filter", "cutoff_hz"],
+                       "msg": f"must be a number in (0, {fps / 2:g}) (below half the frame rate)"})
+    if not _number(f["order"]) or f["order"] != int(f["order"]) or f["order"] < 2 or f["order"] % 2:
+        errors.append({"loc": ["filter", "order"], "msg": "must be an even integer >= 2"})
+    unknown = sorted(set(f) - set(DEFAULT_FILTER))
+    for k in unknown:
+        errors.append({"loc": ["filter", k], "msg": "unknown field"})
+    return {"type": "butterworth", "cutoff_hz": float(f["cutoff_hz"]) if _number(f["cutoff_hz"]) else 0,
+            "order": int(f["order"]) if _number(f["order"]) else 0}
+
+
+def validate_take(body: Any, store: Any) -> dict:
+    """The columns of a new take from a ``POST /v1/takes`` body, or a 422 ProblemError."""
+    from worker.camera import RigError, parse_rig
+    from worker.pipeline import InputError, parse_params
+
+    if not isinstance(body, dict):
+        raise invalid([{"loc": ["body"], "msg": "must be a JSON object"}])
+    errors: list[dict] = []
+    known = {"rig_id", "rig", "params", "fps", "filter", "hold_segment_lengths"}
+    errors += [{"loc": [k], "msg": "unknown field"} for k in sorted(set(body) - known)]
+    rig_id, rig = body.get("rig_id"), body.get("rig")
+    if (rig_id is None) == (rig is None):
+        errors.append({"loc": ["rig"], "msg": "give rig or rig_id (one of them)"})
+    elif rig_id is not None:
+        stored = store.get_rig(rig_id) if isinstance(rig_id, str) else None
+        if stored is None:
+            errors.append({"loc": ["rig_id"], "msg": f"no rig with id {rig_id!r}"})
+        else:
+            rig = {k: v for k, v in stored.items() if k not in ("id", "created_at")}
+    if isinstance(rig, dict):
+        try:
+            parse_rig(rig)
+        except RigError as exc:
+            errors += [{"loc": ["rig", *e["loc"]], "msg": e["msg"]} for e in exc.errors]
+    elif rig is not None:
+        errors.append({"loc": ["rig"], "msg": "must be a rig object"})
+    params = body.get("params") or {}
+    try:
+        if parse_params(params).kind != "full":
+            errors.append({"loc": ["params", "kind"], "msg": "a take's frames are full jobs"})
+    except InputError as exc:
+        errors.append({"loc": exc.loc, "msg": exc.detail})
+    fps = body.get("fps", DEFAULT_FPS)
+    if not _number(fps) or not 0 < fps <= 10000:
+        errors.append({"loc": ["fps"], "msg": "must be a number in (0, 10000]"})
+        fps = DEFAULT_FPS
+    filt = parse_filter(body.get("filter"), float(fps), errors)
+    hold = body.get("hold_segment_lengths", DEFAULT_HOLD)
+    if not _number(hold) or hold != int(hold) or not 0 <= hold <= 100:
+        errors.append({"loc": ["hold_segment_lengths"], "msg": "must be an integer in 0..100"})
+    if errors:
+        raise invalid(errors)
+    return {"rig_id": rig_id, "rig": rig, "params": params, "fps": float(fps), "filter": filt,
+            "hold_after": int(hold)}
+
+
+def frame_slot(take: dict, index: Any, timestamp: Any, next_slot: int) -> tuple[int, int | None, float | None]:
+    """(slot, index, timestamp) of a new frame; 422 when index/timestamp are not numbers."""
+    errors = []
+    if index is not None:
+        try:
+            index = int(index) if not isinstance(index, bool) and float(index) == int(float(index)) else None
+        except (TypeError, ValueError):
+            index = None
+        if index is None or not 0 <= index <= MAX_SLOT:
+            errors.append({"loc": ["index"], "msg": f"must be an integer in 0..{MAX_SLOT}"})
+    if timestamp is not None:
+        try:
+            timestamp = float(timestamp)
+        except (TypeError, ValueError):
+            timestamp = math.nan
+        if not math.isfinite(timestamp) or not 0 <= timestamp * take["fps"] <= MAX_SLOT:
+            errors.append({"loc": ["timestamp"], "msg": "must be a finite number of seconds >= 0"})
+    if errors:
+        raise invalid(errors)
+    if index is not None:
+        return index, index, timestamp
+    if timestamp is not None:
+        return int(round(timestamp * take["fps"])), None, timestamp
+    return next_slot, None, None
+
+
+def frame_params(take: dict, given: Any) -> tuple[dict, bool]:
+    """The job params of a frame: the take's, overridden by the frame's, plus held lengths."""
+    params = copy.deepcopy(take["params"])
+    if isinstance(given, dict):
+        for k, v in given.items():
+            if k == "subject" and isinstance(v, dict) and isinstance(params.get("subject"), dict):
+                params["subject"] = {**params["subject"], **v}
+            else:
+                params[k] = v
+    elif given is not None:
+        raise invalid([{"loc": ["params"], "msg": "must be a JSON object"}])
+    params.setdefault("preview", False)  # a take's frames draw no pictures unless asked
+    held = False
+    subject = params.get("subject") if isinstance(params.get("subject"), dict) else {}
+    if take["segment_lengths"] and not subject.get("segment_lengths"):
+        params["subject"] = {**subject, "segment_lengths": dict(take["segment_lengths"])}
+        held = True
+    return params, held
+
+
+# --------------------------------------------------------------------------- views
+
+
+def _joints_of(store: Any, job_id: str) -> dict | None:
+    text = store.result_text(job_id)
+    if not text:
+        return None
+    joints = json.loads(text).get("joints") or {}
+    return joints if isinstance(joints, dict) else None
+
+
+def frame_states(takes: TakeStore, store: Any, take: dict) -> list[dict]:
+    """Each frame with its job's status; succeeded frames' joints are cached on first sight."""
+    out = []
+    for fr in takes.frames(take["id"]):
+        job = store.get_job(fr["job_id"]) or {"status": "failed", "stage": "done", "progress": 0.0,
+                                                "error": {"detail": "job not found"}}
+        joints = json.loads(fr["joints"]) if fr["joints"] else None
+        if joints is None and job["status"] == "succeeded":
+            joints = _joints_of(store, fr["job_id"]) or {}
+            takes.set_joints(take["id"], fr["slot"], joints)
+        out.append({**fr, "joints": joints, "status": job["status"], "stage": job["stage"],
+                    "progress": job["progress"], "error": job.get("error")})
+    return out
+
+
+def refresh_lengths(takes: TakeStore, take: dict, frames: list[dict]) -> dict:
+    """Hold the segment lengths once the first ``hold_after`` good frames are in."""
+    if take["segment_lengths"] or take["hold_after"] <= 0:
+        return take
+    subject = take["params"].get("subject") or {}
+    if isinstance(subject, dict) and subject.get("segment_lengths"):
+        return take  # the client gave them: nothing to estimate
+    from worker.export import joint_array
+    from worker.tracks import segment_lengths
+
+    good, slots = [], []
+    for fr in frames:
+        if fr["status"] in ("queued", "running"):
+            break  # an earlier frame may still succeed: wait for it
+        if fr["status"] == "succeeded" and fr["joints"]:
+            good.append(fr["joints"])
+            slots.append(fr["slot"])
+            if len(good) == take["hold_after"]:
+                break
+    if len(good) < take["hold_after"]:
+        return take
+    try:
+        lengths = segment_lengths(joint_array(good))
+    except ValueError:
+        return take
+    if lengths and takes.hold_lengths(take["id"], lengths, slots):
+        take = {**take, "segment_lengths": lengths, "segment_lengths_from": slots}
+    return take
+
+
+def _time(take: dict, fr: dict) -> float:
+    return fr["timestamp"] if fr["timestamp"] is not None else fr["slot"] / take["fps"]
+
+
+def take_view(take: dict, frames: list[dict]) -> dict:
+    tid = take["id"]
+    counts = dict.fromkeys(("queued", "running", "succeeded", "failed", "cancelled"), 0)
+    for fr in frames:
+        counts[fr["status"]] = counts.get(fr["status"], 0) + 1
+    subject = take["params"].get("subject") or {}
+    if isinstance(subject, dict) and subject.get("segment_lengths"):
+        status = "given"
+    elif take["segment_lengths"]:
+        status = "held"
+    else:
+        status = "estimating" if take["hold_after"] > 0 else "off"
+    return {
+        "id": tid, "rig_id": take["rig_id"], "params": take["params"], "fps": take["fps"],
+        "filter": take["filter"], "left_right": "consistent across frames",
+        "segment_lengths": {
+            "status": status, "hold_after": take["hold_after"], "values": take["segment_lengths"],
+            "from_frames": take["segment_lengths_from"],
+            "note": "median lengths of the first good frames, passed to later frames' jobs as "
+                    "params.subject.segment_lengths"},
+        "created_at": take["created_at"],
+        "frame_count": len(frames), "counts": counts,
+        "done": all(fr["status"] in TERMINAL for fr in frames),
+        "frames": [{"slot": fr["slot"], "index": fr["frame_index"], "timestamp": fr["timestamp"],
+                    "time": _time(take, fr), "job_id": fr["job_id"], "status": fr["status"],
+                    "stage": fr["stage"], "progress": fr["progress"],
+                    "segment_lengths_held": bool(fr["held_lengths"]),
+                    "links": {"job": f"/v1/jobs/{fr['job_id']}"}} for fr in frames],
+        "links": {"self": f"/v1/takes/{tid}", "frames": f"/v1/takes/{tid}/frames",
+                  "tracks": f"/v1/takes/{tid}/tracks", "export": f"/v1/takes/{tid}/export",
+                  "viewer": f"/viewer?take={tid}"},
+    }
+
+
+def track_array(take: dict, frames: list[dict], consistent: bool = True,
+                filtered: bool = True) -> tuple[np.ndarray, np.ndarray, int]:
+    """(P (F, 15, 3) over slots first..last, swaps (F, 2), first slot)."""
+    from worker.export import joint_array
+    from worker.tracks import butterworth_filter, consistent_left_right
+
+    if not frames:
+        return np.full((0, 15, 3), np.nan), np.zeros((0, 2), bool), 0
+    first = frames[0]["slot"]
+    n = frames[-1]["slot"] - first + 1
+    items: list[Any] = [None] * n
+    for fr in frames:
+        if fr["status"] == "succeeded" and fr["joints"]:
+            items[fr["slot"] - first] = fr["joints"]
+    P = joint_array(items)
+    swaps = np.zeros((n, 2), bool)
+    if consistent:
+        P, swaps = consistent_left_right(P)
+    if filtered and take["filter"]:
+        f = take["filter"]
+        P = butterworth_filter(P, take["fps"], f["cutoff_hz"], f["order"])
+    return P, swaps, first
+
+
+def tracks_view(take: dict, frames: list[dict], consistent: bool, filtered: bool) -> dict:
+    from worker.export import BONES, JOINT_NAMES
+
+    P, swaps, first = track_array(take, frames, consistent, filtered)
+    by_slot = {fr["slot"]: fr for fr in frames}
+    rig = take["rig"]
+    out_frames = []
+    for i in range(len(P)):
+        fr = by_slot.get(first + i)
+        ok = np.all(np.isfinite(P[i]), axis=1)
+        out_frames.append({
+            "slot": first + i, "time": _time(take, fr) if fr else (first + i) / take["fps"],
+            "job_id": fr["job_id"] if fr else None, "status": fr["status"] if fr else "missing",
+            "swapped": {"legs": bool(swaps[i, 0]), "arms": bool(swaps[i, 1])},
+            "joints": ({n: P[i, j].tolist() for j, n in enumerate(JOINT_NAMES) if ok[j]}
+                       if ok.any() else None)})
+    return {"take_id": take["id"], "fps": take["fps"], "units": rig.get("units", "mm"),
+            "up": rig.get("up", [0, 0, 1]), "joint_names": list(JOINT_NAMES),
+            "bones": [list(b) for b in BONES],
+            "left_right": "consistent" if consistent else "as computed",
+            "filter": take["filter"] if filtered else None, "frames": out_frames}
+
+
+EXPORT_MEDIA = {"bvh": "text/plain", "trc": "text/plain", "csv": "text/csv",
+                "json": "application/json"}
+
+
+def export_text(take: dict, frames: list[dict], fmt: str, *, filtered: bool,
+                out_units: str | None, y_up: bool) -> str:
+    from worker.camera import UNIT_MM
+    from worker.export import ExportError, export_tracks
+
+    if out_units is not None and out_units not in UNIT_MM:
+        raise invalid([{"loc": ["query", "out_units"], "msg": f"must be one of {sorted(UNIT_MM)}"}])
+    P, _, _ = track_array(take, frames, True, filtered)
+    if not np.isfinite(P).any():
+        raise ProblemError(409, "Nothing to export", "no frame of this take has succeeded yet",
+                           slug="not-ready")
+    rig = take["rig"]
+    kw: dict[str, Any] = {"units": rig.get("units", "mm")}
+    if out_units:
+        kw["out_units"] = out_units
+    if fmt in ("bvh", "trc", "json"):
+        kw["up"] = rig.get("up", [0, 0, 1])
+    if fmt == "trc":
+        kw["y_up"] = y_up
+        kw["filename"] = f"{take['id']}.trc"
+    try:
+        return export_tracks(P, take["fps"], fmt, **kw)
+    except ExportError as exc:
+        raise ProblemError(409, "Nothing to export", str(exc), slug="not-ready") from None
