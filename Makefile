@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint openapi bench clean
+.PHONY: install demo test lint openapi bench clean chromium
 
 install: $(STAMP)
 
@@ -17,7 +17,11 @@ $(STAMP): pyproject.toml
 demo: install
 	$(BIN)/python -m service.demo
 
-test: install
+# Debian's chromium for the /viewer screenshot test (a no-op when present; skips when not root).
+chromium:
+	bash scripts/ensure-chromium.sh
+
+test: install chromium
 	$(BIN)/python -m pytest -q
 
 lint: install

@@ -3,6 +3,7 @@
     .venv/bin/python bench/accuracy.py --quick            # a few frames, < 2 min
     .venv/bin/python bench/accuracy.py                    # every group, ~10 min on 2 cores
     .venv/bin/python bench/accuracy.py --skeleton thinning  # only the 3-D thinning baseline
+    .venv/bin/python bench/accuracy.py --noise-parts --skeleton ours  # noise kinds one by one
 
 Each frame is carved from generated silhouettes (fixed seeds), skeletonised by our
 repulsive-force curve skeleton (``worker.pipeline.run_frame``) and, as the baseline, by
@@ -113,9 +114,32 @@ MOCAP = ("walk", "run", "jog", "jump", "punch", "kick", "dance_a", "zombie_walk"
 HARD = ("crawl", "cartwheel", "getup_faceup", "roll", "backflip", "sideflip")
 
 
-def frames(quick: bool) -> list[tuple[str, dict]]:
+#: ``--noise-parts``: each kind of silhouette noise the issue names, alone, at the
+#: strength of the "realistic" preset (``worker.synthetic.NOISE_PRESETS``), and all of
+#: them together without calibration error ("sil7"; noise7 adds 0.25 deg / 4 mm of it).
+NOISE_PARTS = {
+    "rag7": {"ragged": 1.5},
+    "salt7": {"salt_pepper": 0.001},
+    "holes7": {"holes": 3},
+    "shadow7": {"shadow": 1.0},
+    "miss7": {"missing_limb": 1},
+    "sil7": {"ragged": 1.5, "salt_pepper": 0.001, "holes": 3, "shadow": 1.0, "missing_limb": 1},
+}
+GROUPS = ("clean7", "noise7", "cams4", "distort8", "calib7", "mocap", "hard", *NOISE_PARTS)
+
+
+def frames(quick: bool, noise_parts: bool = False) -> list[tuple[str, dict]]:
     """(group, make_capture kwargs) for every benchmark frame; fixed seeds."""
     out: list[tuple[str, dict]] = []
+    if noise_parts:
+        for seed in (1, 2):
+            for i, pose in enumerate(UPRIGHT):
+                yaw = 0.0 if seed == 1 else 37.0 * (i + 1)
+                subj = None if seed == 1 else "random"
+                for group, spec in NOISE_PARTS.items():
+                    out.append((group, dict(pose=pose, n_cameras=7, noise=spec, seed=seed,
+                                            yaw_deg=yaw, subject=subj)))
+        return out
     n_up = 2 if quick else len(UPRIGHT)
     seeds = (1,) if quick else (1, 2)
     for seed in seeds:
@@ -174,12 +198,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skeleton", choices=("both", "ours", "thinning"), default="both")
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--verbose", action="store_true", help="one line per frame")
+    ap.add_argument("--noise-parts", action="store_true",
+                    help="instead: each kind of silhouette noise alone, upright frames")
     args = ap.parse_args(argv)
     from worker.carve import CarveError, carve_hull
 
     records = []  # (skeleton, lengths, group, errors|None, lr_ok, ms, error)
     t_start = time.perf_counter()
-    for group, kw in frames(args.quick):
+    todo = frames(args.quick, args.noise_parts)
+    for group, kw in todo:
         cap = _capture(kw)
         try:
             hull = carve_hull(cap.rig, cap.silhouettes, args.resolution)
@@ -204,14 +231,13 @@ def main(argv: list[str] | None = None) -> int:
                           f"{np.mean(list(e.values())):6.1f} mm lr={'ok' if ok else 'X'} "
                           f"{ms:5.1f} ms conf_lr={r.confidence['left_right']:.2f}")
     _report(records)
-    print(f"\n[{len(frames(args.quick))} frames, resolution {args.resolution}, "
+    print(f"\n[{len(todo)} frames, resolution {args.resolution}, "
           f"{time.perf_counter() - t_start:.0f} s]")
     return 0
 
 
 def _report(records) -> None:
-    groups = sorted({r[2] for r in records}, key=lambda g: ("clean7", "noise7", "cams4", "distort8",
-                                                         "calib7", "mocap", "hard").index(g))
+    groups = sorted({r[2] for r in records}, key=GROUPS.index)
     print("\nMPJPE mm per group (mean over frames and joints); all15 = share of frames with 15 "
           "joints; lr = share with left/right right")
     print(f"{'skeleton':9s} {'lengths':8s} " + " ".join(f"{g:>22s}" for g in groups))
@@ -229,7 +255,7 @@ def _report(records) -> None:
                 lr = np.mean([r[4] for r in gr]) if gr else math.nan
                 cells.append(f"{m:6.1f} a{all15:4.0%} lr{lr:4.0%}")
             print(f"{sk:9s} {'given' if given else 'est.':8s} " + " ".join(f"{c:>22s}" for c in cells))
-    print("\nMPJPE mm per joint (upright groups: clean7, noise7, cams4, distort8, calib7)")
+    print("\nMPJPE mm per joint (upright groups: all but mocap and hard)")
     print(f"{'skeleton':9s} {'lengths':8s} " + " ".join(f"{n.replace('left_', 'l_').replace('right_', 'r_'):>10s}"
                                                  for n in JOINT_NAMES))
     for sk in ("ours", "thinning"):

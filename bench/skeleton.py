@@ -45,14 +45,18 @@ def human_hull(pose: str, n_cameras: int, noisy: bool, seed: int = 0):
     return body, carve_hull(rig, sils, 128)
 
 
-def median_ms(fn, repeats: int, stat=np.median) -> float:
-    """``stat`` (median by default) of ``repeats`` wall times of ``fn()``, ms."""
+def times_ms(fn, repeats: int) -> np.ndarray:
+    """``repeats`` wall times of ``fn()``, ms."""
     ts = []
     for _ in range(repeats):
         t = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t)
-    return float(stat(ts) * 1e3)
+    return np.array(ts) * 1e3
+
+
+def median_ms(fn, repeats: int) -> float:
+    return float(np.median(times_ms(fn, repeats)))
 
 
 def graph_stats(n_vertices: int, edges: np.ndarray) -> tuple[int, int]:
@@ -125,17 +129,16 @@ def run_case(name, pose, n_cameras, noisy, args) -> dict:
         "streamlines_ms": median_ms(lambda: trace_skeleton(fld, crit, origin, vs), args.repeats),
         "fft_ms": median_ms(lambda: repulsive_field(occ, method="fft"), args.repeats),
         "direct_ms": median_ms(lambda: repulsive_field(occ, method="direct"), max(3, args.repeats // 3)),
-        "end_to_end_ms": median_ms(lambda: curve_skeleton(occ, origin, vs), args.repeats),
     }  # fmt: skip
+    e2e = times_ms(lambda: curve_skeleton(occ, origin, vs), args.repeats)
+    # the shared box is often busy: the fastest run shows what an idle one does
+    row["end_to_end_ms"], row["end_to_end_best_ms"] = float(np.median(e2e)), float(e2e.min())
     # float32 FFT against the float64 direct sum: the issue's 0.1 degree bound
     a = repulsive_field(occ, method="fft").vectors[occ].astype(np.float64)
     b = repulsive_field(occ, method="direct").vectors[occ].astype(np.float64)
     ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), (a * b).sum(1)))
     row["fft_err_deg"] = float(ang.max())
     row["total_ms"] = row["field_ms"] + row["critical_ms"] + row["streamlines_ms"]
-    # the shared box is often busy: the fastest of the runs shows what an idle one does
-    row["end_to_end_best_ms"] = median_ms(lambda: curve_skeleton(occ, origin, vs), args.repeats,
-                                          stat=np.min)  # fmt: skip
     if args.naive:
         from naive_field import naive_raw_field
 
@@ -176,8 +179,10 @@ def main() -> None:
         ("a_pose, 4 noisy views", "a_pose", 4, True),
     ]
     rows = [run_case(*c, args) for c in cases]
-    print("\n| case | grid | auto | field | critical | streamlines | **total** | "
-          "end-to-end (best) | FFT | direct | naive | naive/direct | ends | comps | max extremity mm |")
+    print(
+        "\n| case | grid | auto | field | critical | streamlines | **total** | "
+        "end-to-end (best) | FFT | direct | naive | naive/direct | ends | comps | max extremity mm |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         naive = f"{r['naive_ms']:.0f}" if "naive_ms" in r else "-"
@@ -188,10 +193,13 @@ def main() -> None:
               f"{r['fft_ms']:.1f} | {r['direct_ms']:.1f} | {naive} | {ratio} | "
               f"{r['ends']} | {r['components']} | "
               f"{max(r['extremity_mm'].values()):.0f} |")  # fmt: skip
-    print("\n(times: median ms; FFT grid per case: "
-          + ", ".join(f"{'x'.join(map(str, r['fft_shape']))}" for r in rows)
-          + "; float32 FFT vs float64 direct, max direction error: "
-          + ", ".join(f"{r['fft_err_deg']:.4f} deg" for r in rows) + ")")
+    print(
+        "\n(times: median ms; FFT grid per case: "
+        + ", ".join(f"{'x'.join(map(str, r['fft_shape']))}" for r in rows)
+        + "; float32 FFT vs float64 direct, max direction error: "
+        + ", ".join(f"{r['fft_err_deg']:.4f} deg" for r in rows)
+        + ")"
+    )
     if args.compare:
         print("\n| case | ours: ends / comps / ms | thinning: ends / comps / ms | "
               "TEASAR: ends / comps / ms |")  # fmt: skip

@@ -1,4 +1,4 @@
-"""``hullskel run | serve | submit``: one frame in-process, the service, or a client of it.
+"""``hullskel run | serve | submit | take | export | rig``: frames in-process, the service, clients.
 
 Exit codes: 0 done, 1 the job/frame failed, 2 bad input or a refused request.
 """
@@ -55,7 +55,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _die("the rig and params files must hold JSON objects")
     payload: dict[str, Any] = {"kind": params.get("kind", "full"), "rig": rig, "params": params,
                                "silhouettes": _silhouette_pngs(args.silhouettes, rig),
-                               "want_volume": bool(args.volume)}
+                               "want_volume": bool(args.volume),
+                               "want_preview": bool(args.preview)}
 
     def progress(stage: str, fraction: float) -> None:
         if not args.quiet:
@@ -68,6 +69,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     except PipelineError as exc:
         return _die(f"{exc.step}: {exc.detail}", 1)
     npz = result.pop("volume_npz", None)
+    png = result.pop("preview_png", None)
+    if args.preview:
+        if png is None:
+            return _die("no preview: " + "; ".join(w for w in result.get("warnings", [])
+                                                   if w.startswith("no preview")), 1)
+        Path(args.preview).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.preview).write_bytes(png)
     if args.volume:
         if npz is None:
             return _die("the pipeline returned no volume", 1)
@@ -77,6 +85,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not args.quiet:
         total = result.get("timings_ms", {}).get("total")
         print(f"wrote {args.out}" + (f" and {args.volume}" if args.volume else "")
+              + (f" and {args.preview}" if args.preview else "")
               + (f" ({total:.0f} ms)" if isinstance(total, int | float) else ""), file=sys.stderr)
     return 0
 
@@ -155,6 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--params", help="params JSON")
     r.add_argument("--out", required=True, help="where to write the Result JSON")
     r.add_argument("--volume", help="also write the carved volume (.npz)")
+    r.add_argument("--preview", help="also write a preview picture (.png)")
     r.add_argument("-q", "--quiet", action="store_true")
     r.set_defaults(fn=cmd_run)
 
@@ -182,6 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--idempotency-key")
     c.add_argument("--http-timeout", type=float, default=30.0)
     c.set_defaults(fn=cmd_submit)
+
+    from service.cli_extra import add_commands
+
+    add_commands(sub)  # rig convert, export, take
     return p
 
 

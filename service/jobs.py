@@ -179,6 +179,7 @@ class Submission:
     volume_job_id: str | None = None
     idempotency_key: str | None = None
     errors: list[dict] = field(default_factory=list)  # found while parsing the body
+    tenant: str | None = None  # who submits (the API key's tenant); None with auth off
 
 
 def b64decode(text: Any, loc: list, errors: list) -> bytes | None:
@@ -784,6 +785,7 @@ class JobManager:
     def submit(self, sub: Submission, tenant: str | None = None) -> tuple[dict, bool]:
         """Validate and queue; (job, replayed).  4xx ProblemError on bad input or full queue,
         503 when storage cannot take the job (full or read-only data dir or database)."""
+        tenant = tenant if tenant is not None else sub.tenant
         kind, rig, params, pngs, volume, source_job = self.validate(sub, tenant)
         digest = request_hash(kind, rig, sub.rig_id, params, pngs, volume, source_job)
         key = sub.idempotency_key

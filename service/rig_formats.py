@@ -11,7 +11,8 @@ content type                                           read as
 ``application/x-yaml``, ``application/yaml``,          OpenCV FileStorage YAML/XML, or
 ``text/yaml``, ``text/x-yaml``, ``application/xml``,   Qualisys ``.qca``
 ``text/xml``
-``text/plain``, ``application/octet-stream``           sniffed (e.g. one ``.pa`` 3x4 matrix)
+``text/plain``, ``application/octet-stream``           sniffed (e.g. one ``.pa`` 3x4 matrix);
+                                                       415 when it reads as no calibration
 ``multipart/form-data``                                one or more ``file`` parts (several:
                                                        one ``.pa`` per camera, or intri.yml +
                                                        extri.yml) and option fields
@@ -146,6 +147,14 @@ async def rig_from_calibration(request: Request) -> tuple[dict, dict[str, str]]:
                            "send rig JSON, a calibration file (TOML, YAML/XML, text) or "
                            "multipart/form-data with 'file' parts", slug="unsupported-media-type")
     kw = _options(raw)
+    if mt in SNIFF and "format" not in kw:
+        try:
+            kw["format"] = detect_format(data, name_hint)
+        except RigError:  # generic text that is no calibration: the media type is the fault
+            raise ProblemError(415, "Unsupported media type",
+                               "send rig JSON or a calibration file (TOML, YAML/XML, .pa, "
+                               ".qca); this text is none of them",
+                               slug="unsupported-media-type") from None
     try:
         fmt = kw.pop("format", None) or detect_format(data, name_hint)
         if mt in TOML and fmt not in ("aniposelib", "pose2sim"):

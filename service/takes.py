@@ -106,7 +106,9 @@ class TakeStore:
         return self.get(take_id, tenant)  # type: ignore[return-value]
 
     def get(self, take_id: str, tenant: str | None) -> dict | None:
-        rows = self._q("SELECT * FROM takes WHERE id = ? AND tenant IS ?", (take_id, tenant))
+        # as the store does: tenant None (auth off) sees every take, a tenant only its own
+        rows = self._q("SELECT * FROM takes WHERE id = ? AND (? IS NULL OR tenant = ?)",
+                       (take_id, tenant, tenant))
         if not rows:
             return None
         r = rows[0]
@@ -121,8 +123,8 @@ class TakeStore:
 
     def delete(self, take_id: str, tenant: str | None) -> bool:
         with self._lock:
-            n = self._db.execute("DELETE FROM takes WHERE id = ? AND tenant IS ?",
-                                 (take_id, tenant)).rowcount
+            n = self._db.execute("DELETE FROM takes WHERE id = ? AND (? IS NULL OR tenant = ?)",
+                                 (take_id, tenant, tenant)).rowcount
             if n:
                 self._db.execute("DELETE FROM take_frames WHERE take_id = ?", (take_id,))
         return n > 0
@@ -193,7 +195,7 @@ def parse_filter(value: Any, fps: float, errors: list) -> dict | None:
             "order": int(f["order"]) if _number(f["order"]) else 0}
 
 
-def validate_take(body: Any, store: Any) -> dict:
+def validate_take(body: Any, store: Any, tenant: str | None = None) -> dict:
     """The columns of a new take from a ``POST /v1/takes`` body, or a 422 ProblemError."""
     from worker.camera import RigError, parse_rig
     from worker.pipeline import InputError, parse_params
@@ -207,7 +209,7 @@ def validate_take(body: Any, store: Any) -> dict:
     if (rig_id is None) == (rig is None):
         errors.append({"loc": ["rig"], "msg": "give rig or rig_id (one of them)"})
     elif rig_id is not None:
-        stored = store.get_rig(rig_id) if isinstance(rig_id, str) else None
+        stored = store.get_rig(rig_id, tenant) if isinstance(rig_id, str) else None
         if stored is None:
             errors.append({"loc": ["rig_id"], "msg": f"no rig with id {rig_id!r}"})
         else:

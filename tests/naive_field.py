@@ -164,7 +164,13 @@ def random_blob(shape, seed: int, fill: float = 0.5) -> np.ndarray:
     """A smooth random blob (thresholded low-pass noise), fixed seed."""
     rng = np.random.default_rng(seed)
     f = np.fft.rfftn(rng.normal(size=shape))
-    k = np.sqrt(sum(g**2 for g in np.meshgrid(
-        *[np.fft.fftfreq(n) for n in shape[:-1]], np.fft.rfftfreq(shape[-1]), indexing="ij")))
+    k = np.sqrt(
+        sum(
+            g**2
+            for g in np.meshgrid(
+                *[np.fft.fftfreq(n) for n in shape[:-1]], np.fft.rfftfreq(shape[-1]), indexing="ij"
+            )
+        )
+    )
     smooth = np.fft.irfftn(f * np.exp(-((k / 0.12) ** 2)), s=shape, axes=(0, 1, 2))
     return smooth > np.quantile(smooth, 1.0 - fill)

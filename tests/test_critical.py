@@ -74,8 +74,14 @@ def test_periodic_field_against_brute_force():
     # kinds from the analytic Jacobian diag(w cos, -w cos, w cos) at each zero
     p = cp.positions
     signs = np.sign(
-        np.stack([np.cos(w * (p[:, 0] - 0.4)), -np.cos(w * (p[:, 1] - 0.7)),
-                  np.cos(w * (p[:, 2] - 0.2))], 1)  # fmt: skip
+        np.stack(
+            [
+                np.cos(w * (p[:, 0] - 0.4)),
+                -np.cos(w * (p[:, 1] - 0.7)),
+                np.cos(w * (p[:, 2] - 0.2)),
+            ],
+            1,
+        )  # fmt: skip
     )
     want = np.where((signs < 0).all(1), ATTRACTING, np.where((signs > 0).all(1), REPELLING, SADDLE))
     assert np.array_equal(cp.kinds, want)

@@ -10,6 +10,7 @@ from worker.joints import (
     LENGTH_RATIOS,
     SEGMENT_NAMES,
     arm_correction,
+    chest_lateral,
     foot_direction,
     segment_lengths,
     step_along,
@@ -64,3 +65,23 @@ def test_foot_direction_points_to_the_toes():
     f = foot_direction(occ, np.zeros(3), 1.0, ankle, knee, 12.0)
     assert f[1] > 2.0 and abs(f[0]) < 0.5 and abs(f[2]) < 1e-9
     assert not np.any(foot_direction(np.zeros_like(occ), np.zeros(3), 1.0, ankle, knee, 5.0))
+
+
+def test_chest_lateral_is_the_long_axis_of_the_chest_section():
+    occ = np.zeros((60, 40, 40), bool)
+    z, y, x = np.mgrid[:60, :40, :40]
+    c = 20.0
+    ang = np.radians(30.0)  # chest turned 30 degrees about the axis
+    u = (x - c) * np.cos(ang) + (y - c) * np.sin(ang)
+    v = -(x - c) * np.sin(ang) + (y - c) * np.cos(ang)
+    occ[(u / 12.0) ** 2 + (v / 7.0) ** 2 <= 1.0] = True  # an elliptic trunk along z
+    neck = np.array([c, c, 50.0])
+    lat, ratio = chest_lateral(occ, np.zeros(3), 1.0, neck, np.array([0, 0, 1.0]), 100.0)
+    assert ratio > 1.4
+    assert abs(abs(lat @ [np.cos(ang), np.sin(ang), 0.0]) - 1.0) < 0.02
+    assert abs(lat[2]) < 1e-9
+    round_ = np.zeros_like(occ)
+    round_[(x - c) ** 2 + (y - c) ** 2 <= 100] = True
+    assert chest_lateral(round_, np.zeros(3), 1.0, neck, np.array([0, 0, 1.0]), 100.0)[1] < 1.1
+    empty = chest_lateral(np.zeros_like(occ), np.zeros(3), 1.0, neck, np.array([0, 0, 1.0]), 100.0)
+    assert not np.any(empty[0]) and empty[1] == 1.0

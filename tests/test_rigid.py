@@ -63,6 +63,17 @@ def test_ideal_skeleton_recovers_the_joints(pose):
     assert left_right_ok(r.joints, body.joints)
 
 
+@pytest.mark.parametrize("yaw", [0.0, 150.0, -100.0])
+def test_left_right_whichever_way_the_subject_faces(yaw):
+    """Walking (knees and elbows bent, feet forward) turned about the vertical."""
+    body = posed_body("walk", yaw_deg=yaw)
+    occ, origin = voxelize_body(body, 20.0)
+    r = rigid_skeleton(bone_polylines(body.joints), _Hull(occ, origin, 20.0), [0, 0, 1.0])
+    _check(r)
+    assert left_right_ok(r.joints, body.joints)
+    assert r.confidence["left_right"] > 0.5
+
+
 def test_any_up_vector_and_units():
     """A Y-up rig in metres gives the same joints, rotated and scaled."""
     body = posed_body("a_pose")
@@ -99,6 +110,51 @@ def test_pinned_a_pose_7_cameras_curve_skeleton(a_pose_96):
     e = mpjpe(r.joints, cap.joints)
     assert np.mean(list(e.values())) < 80.0
     assert left_right_ok(r.joints, cap.joints)
+
+
+@pytest.fixture(scope="module")
+def skeleton_at_128():
+    """Capture -> hull (resolution 128, as the bench) -> curve skeleton, cached per frame."""
+    from worker.carve import carve_hull
+    from worker.streamlines import curve_skeleton
+
+    cache = {}
+
+    def get(pose, n_cameras=7, noise=None, seed=1):
+        key = (pose, n_cameras, str(noise), seed)
+        if key not in cache:
+            cap = make_capture(pose, n_cameras, noise, seed=seed)
+            hull = carve_hull(cap.rig, cap.silhouettes, 128)
+            sk = curve_skeleton(hull.occupancy, hull.origin, hull.voxel_size)
+            cache[key] = (cap, hull, sk.polylines)
+        return cache[key]
+
+    return get
+
+
+ARM_JOINTS = [f"{s}_{j}" for s in ("left", "right") for j in ("shoulder", "elbow", "wrist")]
+
+
+def test_pinned_stand_arms_close_to_the_body(skeleton_at_128):
+    """Arms hanging beside the trunk: the shoulders come from the neck and the chest's
+    shoulder line, not from eq. 5 (which put them ~10 cm down the arm: arms ~110 mm)."""
+    cap, hull, polylines = skeleton_at_128("stand")
+    r = rigid_skeleton(polylines, hull, cap.rig.up, {})
+    _check(r)
+    e = mpjpe(r.joints, cap.joints)
+    assert np.mean(list(e.values())) < 40.0
+    assert np.mean([e[n] for n in ARM_JOINTS]) < 45.0
+    assert left_right_ok(r.joints, cap.joints)
+
+
+def test_pinned_left_right_under_calibration_error(skeleton_at_128):
+    """0.5 deg / 8 mm calibration error carves the feet away: the knees' bend still tells
+    forward from back (the feet alone got this frame mirrored)."""
+    cap, hull, polylines = skeleton_at_128("walk", noise={"calibration": [0.5, 8.0]})
+    r = rigid_skeleton(polylines, hull, cap.rig.up, {})
+    _check(r)
+    assert left_right_ok(r.joints, cap.joints)
+    assert np.mean(list(mpjpe(r.joints, cap.joints).values())) < 110.0
 
 
 def test_pinned_t_pose_7_cameras_thinning():

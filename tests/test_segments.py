@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 from test_rigid import bone_polylines
 
-from worker.segments import arc_length, cut_at_junction, resample_polylines, segment_skeleton
+from worker.linking import neighbours
+from worker.segments import (
+    MAX_TORTUOSITY,
+    _Linker,
+    arc_length,
+    cut_at_junction,
+    resample_polylines,
+    segment_skeleton,
+)
 from worker.synthetic import posed_body
 
 
@@ -32,8 +40,11 @@ def test_segments_of_an_ideal_skeleton():
     hands = [min(np.linalg.norm(arm.path[-1] - j[w]) for w in ("left_wrist", "right_wrist"))
              for arm in seg.arms]
     assert max(hands) < 30
-    for limb in [seg.spine, *seg.legs, *seg.arms]:
+    for limb in [seg.spine, *seg.legs]:
         assert limb.indices[0] == torso
+    for limb in seg.arms:  # rooted on the spine
+        assert limb.indices[0] in seg.spine.indices
+    for limb in [seg.spine, *seg.legs, *seg.arms]:
         assert np.all(np.diff(arc_length(limb.path)) <= 0.10 * 1750.0 + 1e-6)  # link radius
 
 
@@ -46,3 +57,23 @@ def test_cut_at_junction():
 
     part, j = cut_at_junction(A, trunk, 1.5)
     assert j == 15 and np.allclose(part[0], [1, 0, 14])
+
+
+def test_a_wandering_link_gives_way_to_the_geodesic():
+    """Two routes from the start to the goal: a straight one with a small gap (the DFS
+    cannot see across it with tight thresholds) and a long smooth loop. The linked path
+    may take the loop; the length check then swaps in the shortest route."""
+    spacing = 1.0
+    straight = np.column_stack([np.zeros(41), np.zeros(41), np.linspace(0, 40, 41)])
+    straight = np.delete(straight, [19, 20], axis=0)  # a 3-spacing gap
+    t = np.linspace(0, np.pi, 200)
+    loop = np.column_stack([30 * np.sin(t), np.zeros_like(t), 20 - 20 * np.cos(t)])
+    pts = np.concatenate([straight, loop[1:-1]])
+    start, goal = 0, len(straight) - 1  # (0, 0, 0) -> (0, 0, 40)
+    link = _Linker(pts, neighbours(pts, 8.0), goal, spacing)
+    geo = link.geodesic(start, None)
+    assert geo[0] == start and geo[-1] == goal
+    assert arc_length(pts[geo])[-1] < 42.0
+    res = link(start)
+    assert res.ok
+    assert arc_length(pts[res.path])[-1] <= MAX_TORTUOSITY * 40.0 + 4.0 * spacing

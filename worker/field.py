@@ -10,6 +10,11 @@ The field ``F(P) = sum_i (P - C_i) / |P - C_i|^(n+1)`` is a convolution of the c
 indicator with ``k(d) = d / |d|^(n+1)``, so two exact forms exist and one is picked by
 size: a zero-padded (linear, not circular) FFT convolution and a parallel direct sum.
 Vectors are normalised to unit length after summing (magnitudes span orders of magnitude).
+Both work on the object's bounding box (the carve's empty margins would only grow the
+FFT).  The FFT runs in float32: against the float64 direct sum its direction error is
+about 0.001 degree on 128-voxel human hulls (bench/skeleton.py prints it), well under
+the 0.1 degree bound; ``dtype="float64"`` is there for anything stricter.  The kernel
+spectra depend only on the FFT plan and ``n`` and are cached.
 
 The divergence that picks level-2 seeds is that of the *unit* field, by central
 differences: the raw field's divergence is exact as a convolution (``(3 - m)/|r|^m``)

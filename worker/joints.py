@@ -6,10 +6,12 @@
 - Each joint is found by Euclidean stepping: walk along the limb path from the previous
   joint until the straight-line distance equals the segment's length, interpolating
   linearly between the two bracketing points (:func:`step_along`).
-- Arms are corrected by eq. 5 (:func:`arm_correction`) before the shoulders are placed.
-- Left and right come from anatomy: toes point forward, so the feet give the facing
-  direction; the subject's left is ``axis x forward`` with ``axis`` the body's long axis
-  pointing to the head (:func:`facing_from_feet`).
+- Eq. 5 (:func:`arm_correction`) is the paper's shoulder fix; the rigid stage now puts
+  the shoulders beside the neck along the chest's lateral line (:func:`chest_lateral`),
+  which also serves the hips and the left/right decision.
+- Left and right come from anatomy: toes point forward (:func:`foot_direction`); the
+  subject's left is ``axis x forward`` with ``axis`` the body's long axis pointing to
+  the head.
 
 All lengths are world units.
 """

@@ -2,7 +2,10 @@
 
 ``rigid_skeleton`` runs torso -> linking/segmentation -> joints -> left/right on any
 curve skeleton given as world-space polylines (ours, or a 3-D thinning for the
-benchmark's baseline). A limb that the skeleton does not show (merged into the trunk,
+benchmark's baseline). Beyond the paper: the shoulders are placed beside the neck along
+the chest's lateral line (the long axis of its cross-section) instead of by eq. 5, the
+hips along the same line; left/right takes the lateral line's sign from anatomy (toes
+point forward, knees bend forward, elbows backward). A limb that the skeleton does not show (merged into the trunk,
 cut off by a bad silhouette) is filled in from the anatomy with a low confidence and a
 warning, so that every frame the torso and spine can be found for yields all 15 joints;
 otherwise :class:`RigidError` names the step that could not proceed.
@@ -30,7 +33,7 @@ from worker.segments import (
     segment_skeleton,
     unit,
 )
-from worker.torso import box_density, centre_of_gravity, torso_point
+from worker.torso import box_density, torso_point
 
 JOINT_NAMES = (
     "torso", "neck", "head",
@@ -93,13 +96,14 @@ def _subject(params: Any) -> tuple[float | None, dict[str, float] | None, np.nda
     return height, lengths, hint
 
 
-def _hull_height(occupancy: np.ndarray, origin: np.ndarray, voxel: float, up: np.ndarray) -> float:
-    """Extent of the volume along ``up`` (the stature of an upright subject)."""
-    nz, ny, nx = occupancy.shape
-    # Extreme voxels along up are found per z-slab / column without listing all voxels.
+def _cog_and_extent(occupancy: np.ndarray, origin: np.ndarray, voxel: float,
+                    up: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre of gravity (section 5.1) and the volume's extent along ``up`` (the stature
+    of an upright subject), from one pass over the voxels."""
     iz, iy, ix = np.nonzero(occupancy)
-    c = np.column_stack([ix, iy, iz]).astype(np.float64) @ up
-    return float((c.max() - c.min() + 1.0) * voxel)
+    xyz = np.column_stack([ix, iy, iz]).astype(np.float64)
+    c = xyz @ up
+    return origin + voxel * xyz.mean(axis=0), float((c.max() - c.min() + 1.0) * voxel)
 
 
 def _straight(a: np.ndarray, direction: np.ndarray, length: float, step: float) -> np.ndarray:
@@ -144,8 +148,7 @@ def rigid_skeleton(polylines: list[np.ndarray], hull: Any, up: np.ndarray,
     height_given, lengths_given, hint = _subject(params)
     if not occ.any():
         raise RigidError("torso", "the volume is empty")
-    cog = centre_of_gravity(occ, origin, voxel)
-    height_hull = _hull_height(occ, origin, voxel, up)
+    cog, height_hull = _cog_and_extent(occ, origin, voxel, up)
     height = height_given or height_hull
     spacing = SPACING_VOXELS * voxel
     pts = resample_polylines(list(polylines or []), spacing)
@@ -153,7 +156,13 @@ def rigid_skeleton(polylines: list[np.ndarray], hull: Any, up: np.ndarray,
         raise RigidError("torso", f"the curve skeleton has {len(pts)} points; too few for a body")
 
     # 5.1 torso
-    dens = box_density(occ, origin, voxel, pts, 0.07 * height)
+    # Volume density only where the torso can be (the snap looks near the centre of gravity).
+    d_cog = np.linalg.norm(pts - cog, axis=1)
+    where = np.flatnonzero(d_cog < 0.3 * height)
+    if len(where) < 8:
+        where = np.arange(len(pts))
+    dens = np.zeros(len(pts))
+    dens[where] = box_density(occ, origin, voxel, pts[where], 0.07 * height)
     _, torso_idx = torso_point(pts, cog, radius=0.15 * height, density=dens)
 
     # 5.2 linking and segmentation
@@ -169,7 +178,12 @@ def rigid_skeleton(polylines: list[np.ndarray], hull: Any, up: np.ndarray,
 
 
 def _skeleton_height(seg: Segmentation, height_hull: float) -> float:
-    """Stature estimate: the volume's extent along up (upright subjects)."""
+    """Stature estimate: the volume's extent along up (upright subjects).
+
+    Tried and dropped: the skeleton's spine plus shorter leg where the hull is clearly
+    shorter (a bent subject) -- better on the bench's mocap frames, worse on held-out
+    frames of the same clips; the skeleton's path lengths are too noisy.
+    """
     return height_hull
 
 
@@ -255,7 +269,7 @@ def _joints(seg: Segmentation, occ: np.ndarray, origin: np.ndarray, voxel: float
         hip = hip_mid + leg_signs[i] * half * lat
         knee, k, ok2 = step_along(leg.path, hip, L["hip_knee"], leg_start[i])
         shin = step_along(leg.path, knee, 0.5 * L["knee_ankle"], k)[0]
-        ankle, k, ok3 = step_along(leg.path, knee, L["knee_ankle"], k)
+        ankle, k, ok3 = _reach(leg.path, knee, L["knee_ankle"], k)
         leg_joints.append({"hip": hip, "knee": knee, "ankle": ankle, "sign": leg_signs[i],
                            "shin": shin, "bent": ok2,
                            "conf": (c, c * (1 if ok2 else .4), c * (1 if ok3 else .4)),
@@ -305,9 +319,6 @@ def _common_prefix(a: np.ndarray, b: np.ndarray, radius: float) -> int:
 
 def _nearest(path: np.ndarray, p: np.ndarray) -> int:
     return int(np.argmin(np.linalg.norm(path - p, axis=1)))
-
-
-CORNER = False
 
 
 def _bend(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -367,6 +378,20 @@ def _facing(leg_joints: list[dict], arm_joints: list[dict], occ: np.ndarray,
     return score, conf
 
 
+def _reach(path: np.ndarray, origin: np.ndarray, length: float,
+           start: int = 0) -> tuple[np.ndarray, int, bool]:
+    """:func:`step_along`, and where the path ends short of ``length`` (a hand or foot
+    carved away, a limb cut by a silhouette hole) the joint is put ``length`` from
+    ``origin`` towards the path's end: the bone goes on where the volume stops."""
+    p, k, ok = step_along(path, origin, length, start)
+    if not ok:
+        d = p - origin
+        n = float(np.linalg.norm(d))
+        if n > 0.25 * length:
+            p = origin + d * (length / n)
+    return p, k, ok
+
+
 def _upper_arm(part: np.ndarray, neck: np.ndarray, L: dict[str, float]) -> np.ndarray:
     """Mean of an arm path's points between half the shoulder width and the upper arm's
     middle (its distance from the neck): which side of the body the arm hangs on."""
@@ -392,7 +417,7 @@ def _arm_joints(arm: Limb, part: np.ndarray, sign: float, lat: np.ndarray, neck:
     path = np.concatenate([[sh], part[k + 1:]]) if k + 1 < len(part) else np.stack([sh, part[-1]])
     el, k, ok2 = step_along(path, sh, L["shoulder_elbow"])
     fore = step_along(path, el, 0.5 * L["elbow_wrist"], k)[0]
-    wr, k, ok3 = step_along(path, el, L["elbow_wrist"], k)
+    wr, k, ok3 = _reach(path, el, L["elbow_wrist"], k)
     return {"shoulder": sh, "elbow": el, "wrist": wr, "sign": sign, "fore": fore, "bent": ok3,
             "conf": (c, c * (1 if ok2 else .4), c * (1 if ok3 else .4)),
             "path": np.concatenate([[neck], path])}

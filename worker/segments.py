@@ -5,10 +5,11 @@
 - Spine: the highest remaining point is linked to the torso (head top -> torso).
 - Arms: with the spine and legs removed, the remaining points fall into clusters; in
   each, the point farthest from the spine is a wrist candidate; every candidate is linked
-  to the torso and the two longest paths are the arms.
+  to the torso (one that jumps a gap is linked to the chest instead, :data:`ARM_GOAL`)
+  and the two longest paths are the arms.
 
-Every path is returned root first (torso -> extremity). Distances are world units and
-scale with the subject's height ``height`` and the point spacing, never fixed numbers.
+Every path is returned root first (torso -- for a relinked arm the chest -- to extremity).
+Distances are world units and scale with the subject's height ``height`` and the point spacing, never fixed numbers.
 """
 
 from __future__ import annotations
@@ -114,6 +115,18 @@ def _near(points: np.ndarray, path: np.ndarray, radius: float) -> np.ndarray:
 #: wandered through a tangle (loops round tunnels and phantom volumes); the geodesic
 #: shortest path replaces it.
 MAX_TORTUOSITY = 1.6
+#: Arms are linked to the spine point this far (statures) from the torso point: the
+#: chest, just below the shoulders (the neck is ~0.23 H).
+ARM_GOAL = 0.18
+#: Longest hop (statures) of an arm path linked to the torso before it is relinked to
+#: the chest.
+MAX_ARM_HOP = 0.06
+#: A leg reaches from the torso point to the foot (~0.5 H); a shorter link is a stub.
+LEG_MIN_LENGTH = 0.3
+
+
+def _max_hop(path: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).max()) if len(path) > 1 else 0.0
 
 
 class _Linker:
@@ -203,10 +216,21 @@ def segment_skeleton(
     for leg_no in range(2):
         cand = np.flatnonzero(~excluded & (h < h[torso_index]))
         order = cand[np.argsort(h[cand], kind="stable")]
+        # The three lowest points, then the lowest point of each further piece of what is
+        # left (a shadow or phantom blob at the floor can hold the lowest points and link
+        # to nothing), until a path at least LEG_MIN_LENGTH * H long links.
+        starts = list(order[:3])
+        if len(cand) > 3:
+            labels = radius_components(pts[cand], 2.5 * spacing)
+            lowest = {}
+            for i in np.argsort(h[cand], kind="stable"):
+                lowest.setdefault(int(labels[i]), int(cand[i]))
+            starts += [v for v in lowest.values() if v not in starts][:6]
         res = None
-        for start in order[:3]:
+        for start in starts:
             r = link(int(start), excluded)
-            if r.ok and len(r.path) >= 3:
+            if r.ok and len(r.path) >= 3 and \
+                    arc_length(pts[r.path])[-1] >= LEG_MIN_LENGTH * height:
                 res = r
                 break
         if res is None:
@@ -251,8 +275,20 @@ def segment_skeleton(
             cands.append((-d_spine[best], int(rest_idx[best]), int(lab)))
         cands.sort()
         found = []
+        # Arms hang from the upper spine: an arm linked to the torso across a gap (a hand
+        # near the hip jumping onto the trunk) is linked again to the spine point
+        # ARM_GOAL * H above the torso, which makes it come in through the shoulder.
+        arm_link = link
+        if spine is not None:
+            d_up = np.linalg.norm(spine.path - torso_pos, axis=1)
+            k = int(np.argmax(d_up >= ARM_GOAL * height)) if (d_up >= ARM_GOAL * height).any() \
+                else len(d_up) - 1
+            arm_link = _Linker(pts, nbrs, int(spine.indices[k]), spacing)
         for _, start, lab in cands[:6]:
             r = link(start, excluded)
+            if arm_link is not link and r.ok and _max_hop(pts[r.path]) > MAX_ARM_HOP * height:
+                r2 = arm_link(start, excluded)
+                r = r2 if r2.ok else r
             if r.ok:
                 limb = _limb("arm", pts, r)
                 found.append((limb.length, lab, limb))

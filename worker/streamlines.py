@@ -5,9 +5,13 @@
   step) until an attracting point, another critical point or the existing skeleton.
 - Level-2 skeleton: seeds at the lowest 26-neighbourhood minima of the unit field's
   divergence (sinks), farthest from the skeleton first, traced until they meet it.
+- A trace that circles in place has found a sink the cell test missed (pinched or
+  flat field); that point becomes a sink for the traces after it.
 - The traces become a graph: nodes at critical points, seeds, free ends and junctions
-  (where a trace met another), edges carrying their polylines; spurs shorter than
-  ``prune_length`` are dropped and chains of degree-2 nodes merged.
+  (where a trace met another), edges carrying their polylines.  Spurs are dropped
+  (shorter than ``prune_length``, inside the inscribed ball at their junction, or
+  twins ending beside a longer leaf), chains of degree-2 nodes merged, and components
+  that the streamlines left apart joined by their shortest path through the volume.
 
 Voxel space is ``(x, y, z)`` with voxel ``[iz, iy, ix]`` centred at ``(ix, iy, iz)``;
 world = ``origin + voxel_size * voxel``.
@@ -15,7 +19,8 @@ world = ``origin + voxel_size * voxel``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -244,7 +249,7 @@ def _run_traces(fld: Field, crit: CriticalPoints, params: TraceParams):
             crit_grid[iz, iy, ix] = k
     traces = []
 
-    def run(start, start_crit, key, free_radius):
+    def run(start, start_crit, key, free_radius, prefix=None):
         nonlocal cpos
         pid = len(traces)
         pts, kind, ref, index = trace(
@@ -262,6 +267,8 @@ def _run_traces(fld: Field, crit: CriticalPoints, params: TraceParams):
             ix, iy, iz = np.clip(np.floor(pts[-1] + 0.5).astype(int), 0, hi)
             if crit_grid[iz, iy, ix] < 0:
                 crit_grid[iz, iy, ix] = ref
+        if prefix is not None:  # the saddle itself heads its exits
+            pts = np.vstack([prefix[None], pts])
         traces.append((key, pts, int(kind), int(ref), int(index)))
         mark(owner, owner_index, pts, pid)
         return pts
@@ -270,9 +277,7 @@ def _run_traces(fld: Field, crit: CriticalPoints, params: TraceParams):
     for k in crit.of_kind(SADDLE):
         for d in crit.outgoing_directions(int(k)):
             start = cpos[k] + params.crit_radius * d
-            pts = run(start, int(k), ("c", int(k)), params.crit_radius + 1.0)
-            traces[-1] = (traces[-1][0], np.vstack([cpos[k][None], pts]), *traces[-1][2:])
-            mark(owner, owner_index, traces[-1][1][:1], len(traces) - 1)
+            run(start, int(k), ("c", int(k)), params.crit_radius + 1.0, prefix=cpos[k].copy())
     # attracting points with no saddle still belong to the skeleton (a blob's centre)
     for k in crit.of_kind(ATTRACTING):
         ix, iy, iz = np.clip(np.floor(cpos[k] + 0.5).astype(int), 0, hi)
@@ -288,11 +293,10 @@ def _run_traces(fld: Field, crit: CriticalPoints, params: TraceParams):
         while True:
             cand = np.where(done | (dmin < params.seed_skip), -np.inf, dmin)
             s = int(np.argmax(cand))
-            if not np.isfinite(cand[s]):
+            if cand[s] == -np.inf:  # (+inf: no skeleton yet, the first seed starts it)
                 break
             done[s] = True
-            pid = len(traces)
-            pts = run(seeds[s], -1, ("s", pid), 0.0)
+            pts = run(seeds[s], -1, ("s", len(traces)), 0.0)
             dmin = np.minimum(dmin, _min_dist(seeds, pts))
     return traces, cpos
 
@@ -660,10 +664,9 @@ def curve_skeleton(
     -------
     CurveSkeleton
     """
-    import time
-
-    base = params or TraceParams()
-    params = TraceParams(**{**base.__dict__, "seed_percent": seed_percent, "max_seeds": max_seeds})
+    if not voxel_size > 0:
+        raise ValueError(f"voxel_size must be positive, got {voxel_size}")
+    params = replace(params or TraceParams(), seed_percent=seed_percent, max_seeds=max_seeds)
     t0 = time.perf_counter()
     fld = repulsive_field(occupancy, force_order=force_order, method=method)
     t1 = time.perf_counter()

@@ -31,13 +31,22 @@ def box_density(occupancy: np.ndarray, origin: np.ndarray, voxel_size: float,
     One summed-area table of the volume answers every cube in O(1).
     """
     occ = np.asarray(occupancy, dtype=bool)
-    sat = np.zeros(tuple(s + 1 for s in occ.shape), dtype=np.int32)
-    sat[1:, 1:, 1:] = occ.cumsum(0, dtype=np.int32).cumsum(1).cumsum(2)
     ijk = np.rint((np.asarray(points) - origin) / voxel_size).astype(np.int64)[:, ::-1]  # z y x
     h = max(int(round(half / voxel_size)), 1)
     shape = np.array(occ.shape)
-    lo = np.clip(ijk - h, 0, shape)
-    hi = np.clip(ijk + h + 1, 0, shape)
+    if len(ijk) == 0:
+        return np.zeros(0)
+    # The table covers only the cubes' bounding box (one in-place pass per axis).
+    b0 = np.clip(ijk.min(axis=0) - h, 0, shape)
+    b1 = np.clip(ijk.max(axis=0) + h + 1, 0, shape)
+    sub = occ[b0[0]:b1[0], b0[1]:b1[1], b0[2]:b1[2]]
+    sat = np.zeros(tuple(s + 1 for s in sub.shape), dtype=np.int32)
+    core = sat[1:, 1:, 1:]
+    np.cumsum(sub, axis=0, dtype=np.int32, out=core)
+    np.cumsum(core, axis=1, out=core)
+    np.cumsum(core, axis=2, out=core)
+    lo = np.clip(ijk - h, b0, b1) - b0
+    hi = np.clip(ijk + h + 1, b0, b1) - b0
     z0, y0, x0 = lo.T
     z1, y1, x1 = hi.T
     total = (sat[z1, y1, x1] - sat[z0, y1, x1] - sat[z1, y0, x1] - sat[z1, y1, x0]

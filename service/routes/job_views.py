@@ -66,7 +66,7 @@ async def job_events(request: Request, job_id: str,
                                                         "seconds even if the job is not done")):
     """Server-Sent Events: the job's progress as it changes, ending at a terminal status."""
     job = _job(request, job_id)
-    manager = manager_of(request)
+    manager, tenant = manager_of(request), getattr(request.state, "tenant", None)
 
     async def stream():
         nonlocal job
@@ -87,7 +87,7 @@ async def job_events(request: Request, job_id: str,
             if time.monotonic() - beat > HEARTBEAT_S:
                 beat = time.monotonic()
                 yield ": keep-alive\n\n"
-            job = await manager.wait(job_id, POLL_S) or job  # re-read from the store
+            job = await manager.wait(job_id, POLL_S, tenant) or job  # re-read from the store
 
     return StreamingResponse(stream(), media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

@@ -84,7 +84,7 @@ def _text(data: bytes | str, loc: list, sub: Submission) -> str | None:
 
 
 async def _parse_multipart(request: Request) -> Submission:
-    sub = Submission()
+    sub = Submission(tenant=getattr(request.state, "tenant", None))
     form = await request.form(max_files=MAX_PARTS, max_fields=MAX_PARTS,
                               max_part_size=MAX_TEXT_PART)
     try:
@@ -216,12 +216,21 @@ async def list_jobs(request: Request, status: JobStatus | None = None,
     return _json_response({"jobs": views, "next_page_token": token})
 
 
-async def _get(request: Request, job_id: str, tenant: str | None) -> dict:
-    """The job if the caller's tenant made it; 404 alike for unknown and foreign ids."""
-    job = await run_in_threadpool(store_of(request).get_job, job_id, tenant)
+def _get(request: Request, job_id: str, tenant: str | None = None) -> dict:
+    """The job if the caller's tenant made it; 404 alike for unknown and foreign ids.
+
+    ``tenant`` defaults to the one :func:`authorize` left on ``request.state``.
+    """
+    if tenant is None:
+        tenant = getattr(request.state, "tenant", None)
+    job = store_of(request).get_job(job_id, tenant)
     if job is None:
         raise ProblemError(404, "Not found", f"no job {job_id[:128]}", slug="not-found")
     return job
+
+
+async def _aget(request: Request, job_id: str, tenant: str | None) -> dict:
+    return await run_in_threadpool(_get, request, job_id, tenant)
 
 
 @router.get("/{job_id}", response_model=Job)
@@ -230,7 +239,7 @@ async def get_job(request: Request, job_id: str,
                                              description="hold up to this many seconds (max 30) "
                                                          "until the job is done"),
                   tenant: str | None = Depends(authorize)):
-    job = await _get(request, job_id, tenant)
+    job = await _aget(request, job_id, tenant)
     manager = manager_of(request)
     if wait:
         job = await manager.wait(job_id, min(wait, request.app.state.settings.max_wait_s),
@@ -245,7 +254,7 @@ async def get_job(request: Request, job_id: str,
 @router.get("/{job_id}/result", response_model=Result,
             responses={409: {"model": Problem, "description": "the job has not succeeded"}})
 async def get_result(request: Request, job_id: str, tenant: str | None = Depends(authorize)):
-    job = await _get(request, job_id, tenant)
+    job = await _aget(request, job_id, tenant)
     if job["status"] != "succeeded":
         headers = None
         if job["status"] in ("queued", "running"):
@@ -263,7 +272,7 @@ async def get_result(request: Request, job_id: str, tenant: str | None = Depends
                        409: {"model": Problem, "description": "no volume (yet)"}})
 async def get_volume(request: Request, job_id: str, tenant: str | None = Depends(authorize)):
     """A carve job's volume as ``.npz`` (as ``hullskel run --volume`` writes)."""
-    job = await _get(request, job_id, tenant)
+    job = await _aget(request, job_id, tenant)
     if job["status"] != "succeeded" or not job["has_volume"]:
         raise ProblemError(409, "Volume not available",
                            f"job {job_id} is {job['status']} ({job['kind']} job)"

@@ -7,6 +7,7 @@ from starlette.concurrency import run_in_threadpool
 
 from service.jobs import ProblemError, invalid, load_json, nonfinite_errors
 from service.models import Problem, RigOut
+from service.rig_formats import OPENAPI_CONTENT, rig_from_calibration, wants_conversion
 from service.routes.common import PROBLEMS, authorize, is_json, store_of
 
 router = APIRouter(prefix="/v1/rigs", tags=["rigs"], dependencies=[Depends(authorize)],
@@ -28,14 +29,24 @@ def _not_found(rig_id: str) -> ProblemError:
 @router.post(
     "", status_code=201, response_model=RigOut,
     openapi_extra={"requestBody": {"required": True, "content": {
-        "application/json": {"schema": {"$ref": "#/components/schemas/Rig"}}}}},
+        "application/json": {"schema": {"$ref": "#/components/schemas/Rig"}},
+        **OPENAPI_CONTENT}}},
     responses={422: {"model": Problem, "description": "invalid rig"}})
 async def create_rig(request: Request, response: Response,
                      tenant: str | None = Depends(authorize)):
-    """Register a rig; it is validated exactly as a job's rig would be."""
+    """Register a rig; it is validated exactly as a job's rig would be.
+
+    Calibration files of other tools are converted (``service.rig_formats``: aniposelib,
+    Pose2Sim, OpenCV YAML, Qualisys, 3x4 projection matrices; ``format``, ``units``,
+    ``source_units``, ``up``, ``width``/``height`` as query parameters or form fields).
+    """
     from worker.camera import RigError, parse_rig
 
-    body = await read_json(request)
+    if wants_conversion(request):
+        body, converted = await rig_from_calibration(request)
+        response.headers.update(converted)
+    else:
+        body = await read_json(request)
     try:
         parse_rig(body)
     except RigError as exc:

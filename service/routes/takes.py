@@ -55,7 +55,7 @@ def takes_of(request: Request) -> T.TakeStore:
 
 
 def tenant_of(request: Request) -> str | None:
-    """The caller's tenant as the auth dependency left it (None without tenants)."""
+    """The caller's tenant, as ``authorize`` (this router's dependency) left it; None: auth off."""
     return getattr(request.state, "tenant", None)
 
 
@@ -89,7 +89,7 @@ async def create_take(request: Request):
         body = json.loads(await request.body())
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ProblemError(400, "Malformed JSON", str(exc), slug="malformed") from None
-    cols = await run_in_threadpool(T.validate_take, body, store_of(request))
+    cols = await run_in_threadpool(T.validate_take, body, store_of(request), tenant_of(request))
     take = await run_in_threadpool(lambda: takes_of(request).create(tenant=tenant_of(request), **cols))
     return _json(T.take_view(take, []), 201, {"Location": f"/v1/takes/{take['id']}"})
 
@@ -117,7 +117,9 @@ async def add_frame(request: Request, take_id: str,
                     idempotency_key: str | None = Header(None, alias="Idempotency-Key",
                                                          max_length=255)):
     """One frame (silhouettes as for ``POST /v1/jobs``, plus ``index`` or ``timestamp``)."""
-    take, frames = await run_in_threadpool(_state, request, take_id)
+    take = await run_in_threadpool(_take, request, take_id)
+    if take["segment_lengths"] is None and take["hold_after"] > 0:  # maybe they can be held now
+        take, _ = await run_in_threadpool(_state, request, take_id)
     mt = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if mt == "multipart/form-data":
         form = await request.form(max_files=MAX_PARTS, max_fields=MAX_PARTS,
@@ -145,13 +147,13 @@ async def add_frame(request: Request, take_id: str,
         raise ProblemError(409, "Frame exists", f"take {take_id} has a frame at slot {slot}",
                            slug="frame-exists")
     manager = manager_of(request)
-    job, replayed = await run_in_threadpool(manager.submit, sub)
+    job, replayed = await run_in_threadpool(manager.submit, sub, tenant_of(request))
     if not (replayed and takes.frame_by_job(take_id, job["id"])):
         try:
             takes.add_frame(take_id, slot, index, timestamp, job["id"], held)
         except T.FrameExists:
             if not replayed:
-                await run_in_threadpool(manager.cancel, job["id"])
+                await run_in_threadpool(manager.cancel, job["id"], tenant_of(request))
             raise ProblemError(409, "Frame exists", f"take {take_id} has a frame at slot {slot}",
                                slug="frame-exists") from None
     view = {**job_view(job, store_of(request)), "take_id": take_id, "slot": slot, "index": index,
