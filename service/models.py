@@ -101,11 +101,18 @@ class Confidence(_Open):
     joints: dict[str, float] = {}
 
 
+class SkeletonGraph(_Open):
+    nodes: list[Vec3] = []
+    edges: list[list[int]] = []
+
+
 class Result(_Open):
     joint_names: list[str] = []
     joints: dict[str, Vec3] = {}
     bones: list[list[str]] = []
     curve_skeleton: list[list[Vec3]] = []
+    curve_skeleton_graph: SkeletonGraph | None = Field(
+        None, description="the curve skeleton as a graph: nodes (world) and edges (node indices)")
     segments: dict[str, list[Vec3]] = {}
     confidence: Confidence | None = None
     volume: VolumeSummary | None = None

@@ -74,6 +74,29 @@ def test_run_carves_the_box_capture(box_capture, tmp_path):
         assert z["origin"][2] < 300 and top > 1400
 
 
+def test_run_full_job_on_the_bundled_sample(tmp_path):
+    """The whole pipeline in-process: 15 joints near the truth, the skeleton graph, the volume."""
+    sample = ROOT / "worker" / "data" / "sample"
+    out, vol = tmp_path / "result.json", tmp_path / "vol.npz"
+    code = main(["run", "--rig", str(sample / "rig.json"), "--silhouettes", str(sample),
+                 "--out", str(out), "--volume", str(vol), "-q"])
+    assert code == 0
+    result = json.loads(out.read_text())
+    truth = json.loads((sample / "truth.json").read_text())["joints"]
+    assert sorted(result["joints"]) == sorted(truth)
+    errors = [np.linalg.norm(np.subtract(result["joints"][n], truth[n])) for n in truth]
+    assert np.mean(errors) < 90.0  # mm; the bench reports the real figures
+    graph = result["curve_skeleton_graph"]
+    assert len(graph["edges"]) == len(result["curve_skeleton"]) > 0
+    nodes = np.array(graph["nodes"])
+    for (a, b), line in zip(graph["edges"], result["curve_skeleton"], strict=True):
+        # each polyline runs from its edge's first node to its second
+        np.testing.assert_allclose(line[0], nodes[a], atol=1e-6)
+        np.testing.assert_allclose(line[-1], nodes[b], atol=1e-6)
+    with np.load(vol) as z:
+        assert z["occupancy"].sum() == result["volume"]["occupied_voxels"]
+
+
 def test_console_script_help():
     r = subprocess.run([sys.executable, "-m", "service.cli", "--help"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)

@@ -292,7 +292,8 @@ def skeleton_stages(hull, rig_up: np.ndarray, p: Params, progress: Progress, clo
     crit = critical_points(fld.vectors, fld.inside)
     skel = trace_skeleton(fld, crit, hull.origin, hull.voxel_size)
     clock.lap("skeleton")
-    out: dict[str, Any] = {"curve_skeleton": skel.to_result()}
+    # polylines as API.md has them, plus the graph behind them (nodes and edges, world)
+    out: dict[str, Any] = {"curve_skeleton": skel.to_result(), "curve_skeleton_graph": skel.to_graph()}
     if p.kind == "skeleton":
         return out
     from worker.rigid import RigidError, rigid_skeleton

@@ -122,7 +122,7 @@ ARM_GOAL = 0.18
 #: the chest.
 MAX_ARM_HOP = 0.06
 #: A leg reaches from the torso point to the foot (~0.5 H); a shorter link is a stub.
-LEG_MIN_LENGTH = 0.3
+LEG_MIN_LENGTH = 0.2
 
 
 def _max_hop(path: np.ndarray) -> float:
