@@ -33,5 +33,8 @@ def save_preview(data_dir: Path, job_id: str, png: bytes) -> bool:
 
 
 def want_preview(params: dict) -> bool:
-    """``params.preview`` (default true): draw the picture for ``GET /v1/jobs/{id}/preview.png``."""
-    return params.get("preview", True) is not False
+    """``params.preview`` (default false): draw the picture for ``GET /v1/jobs/{id}/preview.png``.
+
+    Opt-in because drawing costs 0.1-0.3 s, several times a frame's own pipeline time.
+    """
+    return params.get("preview", False) is True

@@ -66,7 +66,7 @@ def wait_done(http, job_id) -> dict:
 
 
 def test_preview_png_after_success_only(http, rig, pngs):
-    job = submit(http, rig, pngs, take_fake={"sleep": 1.0})
+    job = submit(http, rig, pngs, take_fake={"sleep": 1.0}, preview=True)
     early = http.get(f"/v1/jobs/{job['id']}/preview.png")
     assert early.status_code == 409 and early.json()["job_status"] in ("queued", "running")
     assert wait_done(http, job["id"])["status"] == "succeeded"
@@ -75,7 +75,7 @@ def test_preview_png_after_success_only(http, rig, pngs):
     img = cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)
     assert tuple(int(v) for v in img[5, 5]) == PREVIEW_BGR
     assert "preview_png" not in http.get(f"/v1/jobs/{job['id']}/result").json()
-    off = submit(http, rig, pngs, preview=False)
+    off = submit(http, rig, pngs)  # pictures are opt-in
     wait_done(http, off["id"])
     r = http.get(f"/v1/jobs/{off['id']}/preview.png")
     assert r.status_code == 409 and r.json()["type"].endswith("no-preview")
