@@ -42,7 +42,7 @@ async def get_preview(request: Request, job_id: str):
     path = preview_path(request.app.state.settings.data_dir, job_id)
     if not path.is_file():
         raise ProblemError(409, "Preview not available",
-                           f"job {job_id} has no preview (params.preview was false, or drawing "
+                           f"job {job_id} has no preview (ask with params.preview: true; or drawing "
                            "it failed: see the result's warnings)", slug="no-preview")
     return FileResponse(path, media_type="image/png")
 
