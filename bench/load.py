@@ -148,7 +148,7 @@ async def client_loop(url: str, key: str, rig_id: str, pngs: dict[str, bytes], p
                 await asyncio.sleep(min(2.0, float(r.headers.get("retry-after", "1"))))
                 continue
             if r.status_code != 202:
-                stats.error(f"submit {r.status_code}")
+                stats.error(f"submit {r.status_code} {r.json().get('title', '')}".strip())
                 continue
             job_id = r.json()["id"]
             while True:

@@ -7,7 +7,7 @@
 2. ETH David statue (18 views, .pa projection matrices): threshold silhouettes, carve.
 
 Run: .venv/bin/python bench/segment_pose2sim.py [--frames 20,50,80] [--no-refine]
-Needs /work/shared/data (skips with a message otherwise).  About 3-5 minutes on 2 cores.
+Needs ../shared/data beside the repo (skips with a message otherwise).  About 3-5 minutes on 2 cores.
 """
 
 from __future__ import annotations

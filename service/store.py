@@ -161,6 +161,7 @@ class Store:
                 self._retrying(lambda ddl=ddl: self._db.execute(ddl))
         self._retrying(lambda: self._db.executescript(INDEXES))
         self._health: tuple[float, str | None] = (0.0, None)
+        self._probe_lock = threading.Lock()
 
     def close(self) -> None:
         with self._lock:
@@ -221,12 +222,13 @@ class Store:
         ``volumes/``, and a row inserted into the database and rolled back.  Cached for
         ``max_age_s`` so readiness polls and submissions cost at most one probe a second.
         """
-        at, why = self._health
-        if time.monotonic() - at < max_age_s:
+        with self._probe_lock:  # one probe at a time; the others take its answer
+            at, why = self._health
+            if time.monotonic() - at < max_age_s:
+                return why
+            why = self._probe(min_free_bytes)
+            self._health = (time.monotonic(), why)
             return why
-        why = self._probe(min_free_bytes)
-        self._health = (time.monotonic(), why)
-        return why
 
     def _probe(self, min_free_bytes: int) -> str | None:
         try:
@@ -238,7 +240,7 @@ class Store:
             return (f"data dir has {free / 2**20:.0f} MiB free, below the "
                     f"{min_free_bytes / 2**20:.0f} MiB HULLSKEL_MIN_FREE_BYTES")
         for d in (self.inputs_dir, self.volumes_dir):
-            probe = d / f".probe-{os.getpid()}"
+            probe = d / f".probe-{os.getpid()}-{threading.get_ident()}"
             try:
                 with open(probe, "wb") as f:
                     f.write(b"\0" * 512)

@@ -819,7 +819,7 @@ def clip_frames(name: str, source: str = "deepmimic", step: int = 1) -> list[Pos
     (Z up; the clip's own rest facing -- DeepMimic +x, CMU +z -- becomes +Y).
 
     ``source`` "deepmimic": ``name`` is a clip such as "walk", "kick" (see
-    /work/shared/data/deepmimic_humanoid3d; "walk" and "kick" are also bundled).
+    ../shared/data/deepmimic_humanoid3d beside the repo; "walk" and "kick" are also bundled).
     ``source`` "cmu": a CMU BVH file stem such as "131_01". Use :meth:`Pose.joints` for
     joint dicts and :func:`posed_body` for bodies. Raises FileNotFoundError when the clip
     is absent.
