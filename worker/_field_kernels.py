@@ -91,6 +91,104 @@ def direct_field_sum(points: np.ndarray, charges: np.ndarray, force_order: int) 
     return run(points, cx, cy, cz, int(force_order))
 
 
+def _prefix_kernel32(px, py, pz, cx, cy, cz, n_charges, force_order):
+    """Raw field at ``(px, py, pz)`` from charges ``0 .. n_charges - 1``, float32 (SIMD)."""
+    sx = np.float32(0.0)
+    sy = np.float32(0.0)
+    sz = np.float32(0.0)
+    if force_order == 3:
+        for j in range(n_charges):
+            dx = px - cx[j]
+            dy = py - cy[j]
+            dz = pz - cz[j]
+            r2 = dx * dx + dy * dy + dz * dz
+            w = np.float32(1.0) / (r2 * r2) if r2 > 0.0 else np.float32(0.0)
+            sx += dx * w
+            sy += dy * w
+            sz += dz * w
+    else:
+        half = np.float32(-0.5 * (force_order + 1))
+        for j in range(n_charges):
+            dx = px - cx[j]
+            dy = py - cy[j]
+            dz = pz - cz[j]
+            r2 = dx * dx + dy * dy + dz * dz
+            w = r2**half if r2 > 0.0 else np.float32(0.0)
+            sx += dx * w
+            sy += dy * w
+            sz += dz * w
+    return sx, sy, sz
+
+
+_prefix_sum32 = njit(cache=True, fastmath=True, inline="always")(_prefix_kernel32)
+
+
+@njit(cache=True, parallel=True, fastmath=True)
+def _prefix_parallel32(points, cx, cy, cz, counts, chunks, force_order):
+    out = np.zeros((points.shape[0], 3))
+    for k in prange(chunks.shape[0] - 1):
+        for i in range(chunks[k], chunks[k + 1]):
+            sx, sy, sz = _prefix_sum32(
+                points[i, 0], points[i, 1], points[i, 2], cx, cy, cz, counts[i], force_order
+            )
+            out[i, 0] = sx
+            out[i, 1] = sy
+            out[i, 2] = sz
+    return out
+
+
+@njit(cache=True, fastmath=True)
+def _prefix_serial32(points, cx, cy, cz, counts, force_order):
+    out = np.zeros((points.shape[0], 3))
+    for i in range(points.shape[0]):
+        sx, sy, sz = _prefix_sum32(
+            points[i, 0], points[i, 1], points[i, 2], cx, cy, cz, counts[i], force_order
+        )
+        out[i, 0] = sx
+        out[i, 1] = sy
+        out[i, 2] = sz
+    return out
+
+
+def prefix_field_sum32(
+    points: np.ndarray, charges: np.ndarray, counts: np.ndarray, force_order: int
+) -> np.ndarray:
+    """Raw field at point ``i`` from charges ``0 .. counts[i] - 1``: float32 direct sum.
+
+    The remainder of the split FFT form (:func:`worker.field.split_raw_field`): the
+    charges a point must add are a prefix of one ordered list.  Terms and sums are
+    float32, 8 SIMD lanes against the float64 form's 4 (2-3x faster); offsets are
+    integers, exact in float32, and against the float64 sum the direction error is
+    about 0.0003 degree on 128-voxel human hulls, below the float32 FFT's.
+
+    Parameters
+    ----------
+    points : (M, 3) float
+        Field points, voxel units, ``(x, y, z)``.
+    charges : (C, 3) float
+        Unit charges, voxel units, ``(x, y, z)``.
+    counts : (M,) int
+        How many leading charges each point sums (``0 <= counts[i] <= C``).
+    force_order : int
+
+    Returns
+    -------
+    (M, 3) float64 raw field (float32 accumulation).
+    """
+    pts = np.ascontiguousarray(points, dtype=np.float32)
+    cx, cy, cz = (np.ascontiguousarray(charges[:, c], dtype=np.float32) for c in range(3))
+    counts = np.ascontiguousarray(counts, dtype=np.int64)
+    pairs = int(counts.sum())
+    if pairs <= SERIAL_MAX_PAIRS:
+        return _prefix_serial32(pts, cx, cy, cz, counts, int(force_order))
+    # static prange schedule: cut the points into chunks of equal work (pairs)
+    cum = np.cumsum(counts)
+    n_chunks = 32
+    chunks = np.searchsorted(cum, np.linspace(0, pairs, n_chunks + 1)[1:-1], side="left")
+    chunks = np.concatenate(([0], chunks, [len(counts)])).astype(np.int64)
+    return _prefix_parallel32(pts, cx, cy, cz, counts, chunks, int(force_order))
+
+
 @njit(cache=True)
 def scatter_unit(
     shape_z: int, shape_y: int, shape_x: int, idx: np.ndarray, raw: np.ndarray

@@ -39,6 +39,7 @@ import scipy.fft as sfft
 from worker._field_kernels import (
     direct_field_sum,
     normalise_masked,
+    prefix_field_sum32,
     scatter_unit,
     unit_divergence,
 )
@@ -52,6 +53,9 @@ DIRECT_S_PER_PAIR = 0.35e-9
 #: fixed cost for its dozen transform calls.
 FFT_S_PER_PLOGP = 0.75e-9
 FFT_S_FIXED = 3.0e-4
+#: The float32 direct sum of the split form's remainder costs about this much per pair
+#: (2.5-3x below the float64 sum: 8 SIMD lanes against 4; same bench runs).
+DIRECT32_S_PER_PAIR = 0.13e-9
 
 _WORKERS = max(1, min(2, os.cpu_count() or 1))
 
@@ -75,7 +79,7 @@ class Field:
     force_order : int
         ``n`` of eq. 1.
     method : str
-        ``"fft"`` or ``"direct"``: which exact form computed it.
+        ``"split"``, ``"fft"`` or ``"direct"``: which exact form computed it.
     """
 
     vectors: np.ndarray
@@ -125,6 +129,12 @@ class FFTPlan:
         FFT length per axis ``(Lz, Ly, Lx)``.
     dmin, dmax : tuple of 3 int
         Offset range (output minus charge index) per axis; ``dmax - dmin < L``.
+    split : tuple of 3 int
+        Kernel table layout per axis: index ``i`` holds offset ``i`` when ``i <= split``,
+        else ``i - L``.  Any ``split`` in ``[dmax, L - 1 + dmin]`` is exact (the other
+        entries are never read); ``L // 2`` is taken where it fits, so the cached
+        spectra depend on the FFT lengths alone and are shared by boxes of different
+        sizes (consecutive frames).
     """
 
     keep: tuple[slice, slice, slice]
@@ -132,6 +142,7 @@ class FFTPlan:
     padded: tuple[int, int, int]
     dmin: tuple[int, int, int]
     dmax: tuple[int, int, int]
+    split: tuple[int, int, int]
 
 
 def fft_plan(charges: np.ndarray) -> FFTPlan:
@@ -163,7 +174,11 @@ def fft_plan(charges: np.ndarray) -> FFTPlan:
         else:
             keep.append(slice(0, n + 2)), out.append(slice(1, n + 1))
             padded.append(both), dmin.append(-n), dmax.append(n)
-    return FFTPlan(tuple(keep), tuple(out), tuple(padded), tuple(dmin), tuple(dmax))
+    split = []
+    for length, lo, hi in zip(padded, dmin, dmax, strict=True):
+        h = length // 2
+        split.append(h if hi <= h <= length - 1 + lo else hi)
+    return FFTPlan(tuple(keep), tuple(out), tuple(padded), tuple(dmin), tuple(dmax), tuple(split))
 
 
 def fft_shape(occupancy: np.ndarray) -> tuple[int, int, int]:
@@ -171,36 +186,33 @@ def fft_shape(occupancy: np.ndarray) -> tuple[int, int, int]:
     return fft_plan(charge_layer(occupancy)).padded
 
 
-@lru_cache(maxsize=4)
+@lru_cache(maxsize=6)
 def _kernel_spectra(
     padded: tuple[int, int, int],
-    dmin: tuple[int, int, int],
-    dmax: tuple[int, int, int],
+    split: tuple[int, int, int],
     force_order: int,
     dtype: str,
 ) -> np.ndarray:
-    """Spectra of ``k(d) = d / |d|^(n+1)``, one per component, cached per box and plan.
+    """Spectra of ``k(d) = d / |d|^(n+1)``, one per component, cached per FFT plan.
 
-    Index ``i`` of axis ``a`` holds offset ``i`` when ``i <= dmax[a]``, else ``i - L``;
-    offsets outside ``[dmin, dmax]`` are never read by the kept outputs and are 0.
+    Index ``i`` of axis ``a`` holds offset ``i`` when ``i <= split[a]``, else ``i - L``
+    (see :class:`FFTPlan`); offsets a kept output never reads may hold anything.
 
     Returns ``(3, Lz, Ly, Lx // 2 + 1)`` complex array, read-only.
     """
     axes = []
-    for length, lo, hi in zip(padded, dmin, dmax, strict=True):
+    for length, h in zip(padded, split, strict=True):
         i = np.arange(length)
-        d = np.where(i <= hi, i, i - length).astype(np.float64)
-        d[(d < lo) | (d > hi)] = np.nan
-        axes.append(d)
+        axes.append(np.where(i <= h, i, i - length).astype(np.float64))
     dz, dy, dx = np.meshgrid(*axes, indexing="ij", sparse=True)
     r2 = dx * dx + dy * dy + dz * dz
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore"):
         w = r2 ** (-0.5 * (force_order + 1))
-    w[~np.isfinite(w)] = 0.0  # the charge's own voxel and the unused wrap band
+    w[~np.isfinite(w)] = 0.0  # the charge's own voxel
     ctype = np.complex64 if dtype == "float32" else np.complex128
     out = np.empty((3, padded[0], padded[1], padded[2] // 2 + 1), dtype=ctype)
     for c, d in enumerate((dx, dy, dz)):
-        out[c] = sfft.rfftn(np.nan_to_num(d) * w, workers=_WORKERS)
+        out[c] = sfft.rfftn(d * w, workers=_WORKERS)
     out.setflags(write=False)
     return out
 
@@ -238,7 +250,7 @@ def fft_raw_field(
     """
     q = charge_layer(occupancy)
     plan = fft_plan(q)
-    spectra = _kernel_spectra(plan.padded, plan.dmin, plan.dmax, int(force_order), dtype)
+    spectra = _kernel_spectra(plan.padded, plan.split, int(force_order), dtype)
     qhat = _forward(q[plan.keep].astype(dtype), plan.padded)
     comps = [_inverse_kept(qhat * spectra[c], plan.out, plan.padded) for c in range(3)]
     shell = q.copy()
@@ -252,6 +264,132 @@ def fft_raw_field(
         )
         for c in range(3):
             comps[c][pts[:, 0], pts[:, 1], pts[:, 2]] += raw[:, c].astype(comps[c].dtype)
+    return tuple(comps)
+
+
+def _fft_cost(size: np.ndarray) -> np.ndarray:
+    """Predicted seconds of the FFT convolution over ``size`` padded cells."""
+    size = np.asarray(size, dtype=np.float64)
+    return FFT_S_FIXED + FFT_S_PER_PLOGP * size * np.log2(np.maximum(size, 2.0))
+
+
+@lru_cache(maxsize=8)
+def _axis_lengths(n_max: int) -> np.ndarray:
+    """FFT length :func:`fft_plan` takes for an ``n``-voxel axis, ``n = 0 .. n_max``
+    (the cheaper of ``2n + 1`` and ``2n``; which face layer it drops does not matter)."""
+    out = np.ones(n_max + 1, dtype=np.int64)
+    for n in range(1, n_max + 1):
+        out[n] = min(sfft.next_fast_len(2 * n + 1, real=True), sfft.next_fast_len(2 * n, real=True))
+    return out
+
+
+def split_core(occupancy: np.ndarray) -> tuple[tuple[int, int, int], tuple[int, int, int], float]:
+    """Core box of the split form and its predicted cost.
+
+    The split form (:func:`split_raw_field`) convolves by FFT only inside a core box:
+    object voxels in ``[lo, hi)`` (per axis, ``[z, y, x]``) from the charges in that box
+    grown by one voxel; every other (object voxel, charge) pair goes to the float32
+    direct sum.  The FFT's cost grows with the padded box, about twice the core; the
+    direct sum's with its pairs, so a core that leaves out thin, wide parts (the arms of
+    an A- or T-pose: a few per cent of the voxels, half the box width) is much cheaper
+    than the whole box.  The box is found by coordinate descent on the cost model
+    (:data:`FFT_S_PER_PLOGP`, :data:`DIRECT32_S_PER_PAIR`): two sweeps over the axes,
+    each trying every ``[lo, hi)`` of one axis, the others fixed.
+
+    Parameters
+    ----------
+    occupancy : (nz, ny, nx) bool
+
+    Returns
+    -------
+    lo, hi : tuple of 3 int
+        The core box (object voxel indices, ``hi`` exclusive).
+    cost : float
+        Predicted seconds.
+    """
+    occ = np.asarray(occupancy, dtype=bool)
+    q = charge_layer(occ)
+    n_obj, n_ch = float(occ.sum()), float(q.sum())
+    lo, hi = [0, 0, 0], list(occ.shape)
+    lengths = _axis_lengths(max(occ.shape))
+    best = float("inf")
+    for _ in range(2):
+        for axis in (2, 0, 1):
+            other = tuple(a for a in range(3) if a != axis)
+            sl_o = tuple(slice(None) if a == axis else slice(lo[a], hi[a]) for a in range(3))
+            sl_c = tuple(slice(None) if a == axis else slice(lo[a], hi[a] + 2) for a in range(3))
+            cum_o = np.concatenate(([0], np.cumsum(occ[sl_o].sum(axis=other))))
+            cum_c = np.concatenate(([0], np.cumsum(q[sl_c].sum(axis=other))))
+            a, b = np.triu_indices(occ.shape[axis] + 1, 1)  # every core [a, b)
+            n_in = (cum_o[b] - cum_o[a]).astype(np.float64)
+            c_in = (cum_c[b + 2] - cum_c[a]).astype(np.float64)
+            pairs = (n_obj - n_in) * n_ch + n_in * (n_ch - c_in)
+            size = lengths[b - a].astype(np.float64)
+            for o in other:
+                size = size * lengths[hi[o] - lo[o]]
+            cost = _fft_cost(size) + DIRECT32_S_PER_PAIR * pairs
+            k = int(np.argmin(cost))
+            if cost[k] < best:
+                best = float(cost[k])
+                lo[axis], hi[axis] = int(a[k]), int(b[k])
+    return tuple(lo), tuple(hi), best
+
+
+def split_raw_field(
+    occupancy: np.ndarray,
+    force_order: int = 3,
+    dtype: str = "float32",
+    core: tuple[tuple[int, int, int], tuple[int, int, int]] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Raw field components ``(fx, fy, fz)`` by FFT inside a core box plus a direct sum.
+
+    Exact: the FFT adds, at object voxels of the core box, the charges of the core box
+    grown by one voxel (less a face layer :func:`fft_plan` may leave out); the float32
+    direct sum (:func:`~worker._field_kernels.prefix_field_sum32`) adds every other
+    charge there and all charges at object voxels outside the core.
+
+    Parameters
+    ----------
+    occupancy : (nz, ny, nx) bool
+    force_order : int
+    dtype : {"float32", "float64"}
+        FFT working precision (the remainder is a float32 sum either way).
+    core : (lo, hi), optional
+        Core box (object voxel indices per axis ``[z, y, x]``, ``hi`` exclusive);
+        default :func:`split_core`.
+
+    Returns
+    -------
+    fx, fy, fz : (nz, ny, nx) arrays of ``dtype``, not normalised; exact up to rounding
+    at object voxels (meaningless elsewhere).
+    """
+    occ = np.asarray(occupancy, dtype=bool)
+    lo, hi = core if core is not None else split_core(occ)[:2]
+    q = charge_layer(occ)
+    box_o = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    box_c = tuple(slice(a, b + 2) for a, b in zip(lo, hi, strict=True))
+    q_core = q[box_c]
+    plan = fft_plan(q_core)
+    spectra = _kernel_spectra(plan.padded, plan.split, int(force_order), dtype)
+    qhat = _forward(q_core[plan.keep].astype(dtype), plan.padded)
+    comps = [np.zeros(occ.shape, dtype=dtype) for _ in range(3)]
+    for c in range(3):
+        comps[c][box_o] = _inverse_kept(qhat * spectra[c], plan.out, plan.padded)
+    by_fft = np.zeros_like(q)
+    by_fft[box_c][plan.keep] = q_core[plan.keep]
+    rest = q & ~by_fft
+    n_rest = int(rest.sum())
+    idx = np.argwhere(occ)
+    in_core = np.all((idx >= np.asarray(lo)) & (idx < np.asarray(hi)), axis=1)
+    counts = np.where(in_core, n_rest, n_rest + int(by_fft.sum()))
+    if counts.any():
+        # the charges the FFT left out first: a core voxel sums just those, others all
+        charges = np.concatenate((np.argwhere(rest), np.argwhere(by_fft))) - 1
+        raw = prefix_field_sum32(
+            idx[:, ::-1].astype(np.float32), charges[:, ::-1], counts, int(force_order)
+        )
+        for c in range(3):
+            comps[c][idx[:, 0], idx[:, 1], idx[:, 2]] += raw[:, c].astype(dtype)
     return tuple(comps)
 
 
@@ -269,17 +407,21 @@ def direct_unit_field(occupancy: np.ndarray, force_order: int = 3) -> np.ndarray
 
 
 def choose_method(occupancy: np.ndarray) -> str:
-    """The exact form predicted to be faster: ``"direct"`` or ``"fft"``.
+    """The exact form predicted to be faster: ``"direct"`` or ``"split"``.
 
     The direct sum scales with (object voxels x charges), the FFT with the padded box;
-    a thin or sparse object in a big box favours the direct sum.
+    a thin or sparse object in a big box favours the direct sum.  The split form
+    (:func:`split_core`) covers the plain FFT (its core may be the whole box).
     """
-    occ = np.asarray(occupancy, dtype=bool)
+    return _choose(np.asarray(occupancy, dtype=bool))[0]
+
+
+def _choose(occ: np.ndarray):
+    """``(method, core)`` of :func:`choose_method`; ``core`` is ``(lo, hi)`` or None."""
     pairs = float(occ.sum()) * float(charge_layer(occ).sum())
-    size = float(np.prod(fft_shape(occ)))
     direct = DIRECT_S_PER_PAIR * pairs
-    fft = FFT_S_FIXED + FFT_S_PER_PLOGP * size * np.log2(max(size, 2.0))
-    return "direct" if direct < fft else "fft"
+    lo, hi, split = split_core(occ)
+    return ("direct", None) if direct < split else ("split", (lo, hi))
 
 
 def repulsive_field(
@@ -293,8 +435,11 @@ def repulsive_field(
         The object (visual hull), indexed ``[z, y, x]``.
     force_order : int, default 3
         ``n`` in ``F = sum (P - C) / |P - C|^(n+1)`` (the paper finds 3 best).
-    method : {"auto", "fft", "direct"}
-        Exact form to use; ``"auto"`` picks by size (:func:`choose_method`).
+    method : {"auto", "split", "fft", "direct"}
+        Exact form to use: ``"split"`` FFT over a core box plus a float32 direct sum
+        for the rest (:func:`split_raw_field`), ``"fft"`` FFT over the whole box
+        (:func:`fft_raw_field`), ``"direct"`` float64 direct sum; ``"auto"`` picks
+        ``"split"`` or ``"direct"`` by size (:func:`choose_method`).
     dtype : {"float32", "float64"}
         FFT working precision (the direct sum always accumulates in float64).
 
@@ -311,15 +456,19 @@ def repulsive_field(
     # would grow the padded FFT box for nothing
     box = _bounding_box(occ)
     sub = occ[box]
+    core = None
     if method == "auto":
-        method = choose_method(sub)
-    if method == "fft":
+        method, core = _choose(sub)
+    if method == "split":
+        fx, fy, fz = split_raw_field(sub, force_order, dtype, core)
+        vec_sub = normalise_masked(fx, fy, fz, sub)
+    elif method == "fft":
         fx, fy, fz = fft_raw_field(sub, force_order, dtype)
         vec_sub = normalise_masked(fx, fy, fz, sub)
     elif method == "direct":
         vec_sub = direct_unit_field(sub, force_order)
     else:
-        raise ValueError(f"method must be 'auto', 'fft' or 'direct', got {method!r}")
+        raise ValueError(f"method must be 'auto', 'split', 'fft' or 'direct', got {method!r}")
     vectors = np.zeros(occ.shape + (3,), dtype=np.float32)
     vectors[box] = vec_sub
     lo = np.array([sl.start for sl in box[::-1]], dtype=np.int64)  # (x0, y0, z0)

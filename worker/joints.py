@@ -105,12 +105,14 @@ def arm_correction(arm: np.ndarray, neck: np.ndarray) -> np.ndarray:
 
 
 def foot_direction(occupancy: np.ndarray, origin: np.ndarray, voxel_size: float,
-                   ankle: np.ndarray, knee: np.ndarray, radius: float) -> np.ndarray:
+                   ankle: np.ndarray, knee: np.ndarray, radius: float,
+                   lateral: np.ndarray | None = None, half_width: float = 0.0) -> np.ndarray:
     """Offset ``(3,)`` of the foot's voxels from the shank axis (points to the toes).
 
     The foot is the hull beyond the ankle along the shank (knee -> ankle) within
-    ``radius`` of the ankle; its centroid, with the shank component removed, points
-    forward because the foot reaches further forward than back (heel vs toes).
+    ``radius`` of the ankle (and, given the body's ``lateral`` direction, within
+    ``half_width`` of the ankle across it); its centroid, with the shank component
+    removed, points forward because the foot reaches further forward than back.
     """
     axis = ankle - knee
     n = np.linalg.norm(axis)
@@ -130,6 +132,8 @@ def foot_direction(occupancy: np.ndarray, origin: np.ndarray, voxel_size: float,
     rel = pts - ankle
     along = rel @ axis
     keep = (along > -0.25 * radius) & (np.linalg.norm(rel, axis=1) < radius)
+    if lateral is not None and half_width > 0:  # a foot is narrow; a shadow blob is not
+        keep &= np.abs(rel @ lateral) < half_width
     if keep.sum() < 3:
         return np.zeros(3)
     c = rel[keep].mean(axis=0)

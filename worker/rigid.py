@@ -337,6 +337,9 @@ def _soft(v: np.ndarray, floor: float) -> np.ndarray:
 #: Weights and noise floors (statures) of the facing cues: feet point forward, knees
 #: bend forward, elbows bend backward (the forearm folds to the front).
 FACING_CUES = {"foot": (1.0, 0.008), "knee": (1.0, 0.012), "elbow": (0.5, 0.015)}
+#: Half the width of the band (statures, across the body) the foot cue looks in: a
+#: forefoot is ~0.055 H wide; a shadow blob on the floor spreads much wider.
+FOOT_HALF_WIDTH = 0.045
 
 
 def _facing(leg_joints: list[dict], arm_joints: list[dict], occ: np.ndarray,
@@ -347,12 +350,15 @@ def _facing(leg_joints: list[dict], arm_joints: list[dict], occ: np.ndarray,
     def across(v: np.ndarray) -> np.ndarray:
         return v - (v @ axis) * axis
 
+    lat = np.cross(axis, forward_axis)
+
     w_f, f_f = FACING_CUES["foot"]
     w_k, f_k = FACING_CUES["knee"]
     w_e, f_e = FACING_CUES["elbow"]
     total = np.zeros(3)
     for lj in leg_joints:
-        f = across(foot_direction(occ, origin, voxel, lj["ankle"], lj["knee"], 0.13 * height))
+        f = across(foot_direction(occ, origin, voxel, lj["ankle"], lj["knee"], 0.13 * height,
+                                  lat, FOOT_HALF_WIDTH * height))
         # The leg's skeleton also turns into the foot at its end: end minus the point
         # 0.12 H before it, across the body axis.
         path = lj["path"]
