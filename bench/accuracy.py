@@ -200,8 +200,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--verbose", action="store_true", help="one line per frame")
     ap.add_argument("--noise-parts", action="store_true",
                     help="instead: each kind of silhouette noise alone, upright frames")
+    ap.add_argument("--fill-holes", type=int, default=None,
+                    help="silhouette hole filling in px (default: the pipeline's; 0: off)")
     args = ap.parse_args(argv)
-    from worker.carve import CarveError, carve_hull
+    # the pipeline's own carving stage: silhouette hole filling, then the exact carve
+    from worker.pipeline import PipelineError, carve_stage, parse_params
+
+    carve_params = parse_params({"resolution": args.resolution, "fill_holes": args.fill_holes})
 
     records = []  # (skeleton, lengths, group, errors|None, lr_ok, ms, error)
     t_start = time.perf_counter()
@@ -209,8 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     for group, kw in todo:
         cap = _capture(kw)
         try:
-            hull = carve_hull(cap.rig, cap.silhouettes, args.resolution)
-        except CarveError as exc:
+            hull = carve_stage(cap.rig, cap.silhouettes, carve_params)
+        except PipelineError as exc:
             for sk in ("ours", "thinning"):
                 for given in (False, True):
                     records.append((sk, given, group, None, False, math.nan, f"carve: {exc}"))

@@ -59,6 +59,17 @@ def median_ms(fn, repeats: int) -> float:
     return float(np.median(times_ms(fn, repeats)))
 
 
+def paired_median_ms(fns, repeats: int) -> list[float]:
+    """Median ms of each of ``fns``, run alternately (the same load for each)."""
+    ts = [[] for _ in fns]
+    for _ in range(repeats):
+        for t, fn in zip(ts, fns, strict=True):
+            t0 = time.perf_counter()
+            fn()
+            t.append(time.perf_counter() - t0)
+    return [float(np.median(t)) * 1e3 for t in ts]
+
+
 def graph_stats(n_vertices: int, edges: np.ndarray) -> tuple[int, int]:
     """(end points, connected components) of an undirected graph."""
     deg = np.bincount(np.asarray(edges, dtype=np.int64).ravel(), minlength=n_vertices)
@@ -115,8 +126,16 @@ def run_case(name, pose, n_cameras, noisy, args) -> dict:
     body, hull = human_hull(pose, n_cameras, noisy)
     occ, origin, vs = hull.occupancy, hull.origin, hull.voxel_size
     curve_skeleton(occ, origin, vs)  # warm: numba cache, kernel spectra
-    fld = repulsive_field(occ)
+    fld = repulsive_field(occ, method=args.method)
     crit = critical_points(fld.vectors, fld.inside)
+    repulsive_field(occ, method="fft")  # warm the whole-box plan's spectra too
+    field_ms, fft_ms = paired_median_ms(
+        [
+            lambda: repulsive_field(occ, method=args.method),
+            lambda: repulsive_field(occ, method="fft"),
+        ],
+        args.repeats,
+    )
     row = {
         "case": name,
         "shape": occ.shape,
@@ -124,10 +143,10 @@ def run_case(name, pose, n_cameras, noisy, args) -> dict:
         "charges": len(fld.charges),
         "fft_shape": fft_shape(occ[tuple(slice(a.min(), a.max() + 1) for a in np.nonzero(occ))]),
         "auto": fld.method,
-        "field_ms": median_ms(lambda: repulsive_field(occ), args.repeats),
+        "field_ms": field_ms,
         "critical_ms": median_ms(lambda: critical_points(fld.vectors, fld.inside), args.repeats),
         "streamlines_ms": median_ms(lambda: trace_skeleton(fld, crit, origin, vs), args.repeats),
-        "fft_ms": median_ms(lambda: repulsive_field(occ, method="fft"), args.repeats),
+        "fft_ms": fft_ms,
         "direct_ms": median_ms(lambda: repulsive_field(occ, method="direct"), max(3, args.repeats // 3)),
     }  # fmt: skip
     e2e = times_ms(lambda: curve_skeleton(occ, origin, vs), args.repeats)
@@ -139,6 +158,9 @@ def run_case(name, pose, n_cameras, noisy, args) -> dict:
     ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), (a * b).sum(1)))
     row["fft_err_deg"] = float(ang.max())
     row["total_ms"] = row["field_ms"] + row["critical_ms"] + row["streamlines_ms"]
+    row["total_fft_ms"] = row["fft_ms"] + row["critical_ms"] + row["streamlines_ms"]
+    # the skeleton from the whole-box FFT field (the form before the split one)
+    s_fft = curve_skeleton(occ, origin, vs, method="fft")
     if args.naive:
         from naive_field import naive_raw_field
 
@@ -150,6 +172,9 @@ def run_case(name, pose, n_cameras, noisy, args) -> dict:
     row["ends"] = len(s.end_points())
     row["components"] = s.n_components()
     row["edges"] = len(s.edges)
+    row["same_as_fft"] = len(s.nodes) == len(s_fft.nodes) and np.allclose(
+        s.nodes, s_fft.nodes, atol=1e-3 * vs
+    )
     row["extremity_mm"] = {j: float(np.linalg.norm(pts - body.joints[j], axis=1).min())
                            for j in EXTREMITIES}  # fmt: skip
     if args.compare:
@@ -163,6 +188,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--no-naive", dest="naive", action="store_false")
     ap.add_argument("--no-compare", dest="compare", action="store_false")
+    ap.add_argument(
+        "--method",
+        default="auto",
+        choices=["auto", "split", "fft", "direct"],
+        help="field form of the stage columns (the FFT column is the whole-box FFT)",
+    )
     args = ap.parse_args()
     try:
         import numba
@@ -180,21 +211,23 @@ def main() -> None:
     ]
     rows = [run_case(*c, args) for c in cases]
     print(
-        "\n| case | grid | auto | field | critical | streamlines | **total** | "
-        "end-to-end (best) | FFT | direct | naive | naive/direct | ends | comps | max extremity mm |"
+        f"\n| case | grid | {args.method} | field | critical | streamlines | **total** | "
+        "end-to-end (best) | FFT | total with FFT | direct | naive | naive/direct | ends | comps | "
+        "max extremity mm | skeleton = FFT's |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         naive = f"{r['naive_ms']:.0f}" if "naive_ms" in r else "-"
         ratio = f"{r['naive_ms'] / r['direct_ms']:.0f}x" if "naive_ms" in r else "-"
         print(f"| {r['case']} | {'x'.join(map(str, r['shape']))} | {r['auto']} | "
               f"{r['field_ms']:.1f} | {r['critical_ms']:.1f} | {r['streamlines_ms']:.1f} | "
               f"**{r['total_ms']:.1f}** | {r['end_to_end_ms']:.1f} ({r['end_to_end_best_ms']:.1f}) | "
-              f"{r['fft_ms']:.1f} | {r['direct_ms']:.1f} | {naive} | {ratio} | "
+              f"{r['fft_ms']:.1f} | {r['total_fft_ms']:.1f} | {r['direct_ms']:.1f} | {naive} | {ratio} | "
               f"{r['ends']} | {r['components']} | "
-              f"{max(r['extremity_mm'].values()):.0f} |")  # fmt: skip
+              f"{max(r['extremity_mm'].values()):.0f} | {'yes' if r['same_as_fft'] else 'no'} |")  # fmt: skip
     print(
-        "\n(times: median ms; FFT grid per case: "
+        "\n(times: median ms; field and FFT (whole box, the form before the split one) run "
+        "alternately; FFT grid per case: "
         + ", ".join(f"{'x'.join(map(str, r['fft_shape']))}" for r in rows)
         + "; float32 FFT vs float64 direct, max direction error: "
         + ", ".join(f"{r['fft_err_deg']:.4f} deg" for r in rows)

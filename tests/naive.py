@@ -138,3 +138,21 @@ def crude_subject(n_cameras: int = 7, dist: list[float] | None = None, **kw):
     """(rig, silhouettes) of :func:`crude_body` seen by :func:`ring_rig_dict`."""
     rig = parse_rig(ring_rig_dict(n_cameras, dist=dist, **kw))
     return rig, render_ellipsoids(rig, crude_body())
+
+
+def naive_fill_silhouette_holes(mask: np.ndarray, max_area: int) -> np.ndarray:
+    """Background components (4-connected) not reaching the image border, of at most
+    ``max_area`` pixels, become foreground; scipy labelling over the whole image."""
+    from scipy import ndimage
+
+    padded = np.pad(~mask, 1, constant_values=True)
+    labels, n = ndimage.label(padded, structure=ndimage.generate_binary_structure(2, 1))
+    out = mask.copy()
+    outside = labels[0, 0]
+    for lab in range(1, n + 1):
+        if lab == outside:
+            continue
+        comp = labels == lab
+        if comp.sum() <= max_area:
+            out |= comp[1:-1, 1:-1]
+    return out

@@ -345,3 +345,39 @@ def test_skewed_cameras_match_camera_project():
     slow = naive_carve(rig, sils, grid.origin, grid.voxel_size, grid.shape, projector="camera")
     assert fast.sum() > 100
     np.testing.assert_array_equal(fast, slow)
+
+
+# --------------------------------------------------------------------------- silhouette holes
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fill_silhouette_holes_matches_naive(seed):
+    from naive import naive_fill_silhouette_holes
+
+    from worker.carve import fill_silhouette_holes
+
+    rng = np.random.default_rng(seed)
+    h, w = 60, 80
+    mask = np.zeros((h, w), bool)
+    mask[5 + seed : 50, 10 : 70 - seed] = True
+    mask[rng.random((h, w)) < 0.08] = False  # pin holes and a ragged body
+    mask[20:30, 20:32] = False  # a large hole (120 px)
+    mask[:, 0:3] = seed % 2 == 0  # a body touching the image border in half the cases
+    for max_area in (0, 5, 50, 119, 120, 10_000):
+        got = fill_silhouette_holes(mask, max_area)
+        if max_area == 0:
+            np.testing.assert_array_equal(got, mask)
+        np.testing.assert_array_equal(got, naive_fill_silhouette_holes(mask, max_area) if max_area else mask)
+
+
+def test_fill_silhouette_holes_keeps_large_gaps_and_empty_images():
+    from worker.carve import fill_silhouette_holes
+
+    mask = np.zeros((480, 640), bool)
+    assert not fill_silhouette_holes(mask).any()
+    mask[100:400, 200:400] = True
+    mask[150:160, 250:260] = False  # 100 px: a drop-out, filled by default
+    mask[200:300, 280:320] = False  # 4000 px: a real gap (arm and torso), kept
+    out = fill_silhouette_holes(mask)
+    assert out[150:160, 250:260].all() and not out[200:300, 280:320].any()
+    assert fill_silhouette_holes(mask, 0)[155, 255] == 0

@@ -52,7 +52,7 @@ def test_charge_layer_matches_naive(name):
 
 
 @pytest.mark.parametrize("name", list(shapes()))
-@pytest.mark.parametrize("method", ["fft", "direct"])
+@pytest.mark.parametrize("method", ["fft", "split", "direct"])
 def test_field_matches_naive_sum(name, method):
     occ = shapes()[name]
     ref = naive_unit_field(occ)
@@ -104,6 +104,80 @@ def test_fft_plan_drops_the_sparser_face_layer():
         assert angle_deg(repulsive_field(occ, method="fft").vectors[occ], ref[occ]).max() < MAX_DEG
 
 
+def _cores(shape):
+    """A few core boxes of the split form: inner, one corner, one voxel, one slab."""
+    nz, ny, nx = shape
+    yield (1, 1, 1), (nz - 1, ny - 1, max(2, nx - 3))
+    yield (0, 0, 0), (min(3, nz), min(2, ny), min(4, nx))
+    yield (nz // 2, ny // 2, nx // 2), (nz // 2 + 1, ny // 2 + 1, nx // 2 + 1)
+    yield (0, 0, nx // 3), (nz, ny, nx - nx // 3)
+
+
+@pytest.mark.parametrize("name", ["blob", "tube", "touching", "margins", "cone_up"])
+def test_split_form_is_exact_for_any_core(name):
+    occ = shapes()[name]
+    ref = naive_unit_field(occ)
+    for core in _cores(occ.shape):
+        fx, fy, fz = wf.split_raw_field(occ, core=core)
+        got = wf.normalise_masked(fx, fy, fz, occ)
+        assert angle_deg(got[occ], ref[occ]).max() < MAX_DEG, core
+
+
+def _wide_figure() -> np.ndarray:
+    """A T-shaped solid: a 40-voxel column with thin 3 x 3 arms reaching 50 voxels out."""
+    occ = np.zeros((44, 12, 110), bool)
+    occ[2:42, 2:10, 49:61] = True
+    occ[30:33, 5:8, 2:108] = True
+    return occ
+
+
+def test_split_core_leaves_out_thin_arms_and_auto_takes_it():
+    occ = _wide_figure()
+    lo, hi, cost = wf.split_core(occ)
+    assert lo[2] > 30 and hi[2] < 80  # the core is about the column, not the arm span
+    full = wf._fft_cost(np.prod(fft_shape(occ)))
+    assert cost < wf.SPLIT_GAIN * full
+    assert wf.choose_method(occ) == "split"
+    f = repulsive_field(occ)
+    assert f.method == "split"
+    ref = repulsive_field(occ, method="direct")
+    assert angle_deg(f.vectors[occ], ref.vectors[occ]).max() < MAX_DEG
+
+
+def test_prefix_sum_matches_float64_direct_sum():
+    from worker._field_kernels import SERIAL_MAX_PAIRS, direct_field_sum, prefix_field_sum32
+
+    rng = np.random.default_rng(1)
+    pts = rng.integers(0, 40, (4000, 3)).astype(np.float64)
+    ch = rng.integers(-1, 41, (3000, 3)).astype(np.float64)
+    counts = rng.integers(0, len(ch) + 1, len(pts))
+    assert counts.sum() > SERIAL_MAX_PAIRS  # the parallel, chunked path
+    got = prefix_field_sum32(pts, ch, counts, 3)
+    for i in range(0, len(pts), 97):
+        want = direct_field_sum(pts[i : i + 1], ch[: counts[i]], 3)[0]
+        np.testing.assert_allclose(got[i], want, rtol=2e-4, atol=1e-6 * np.abs(want).max() + 1e-12)
+
+
+def test_kernel_spectra_shared_by_boxes_with_the_same_lengths():
+    blob = random_blob((20, 12, 10), seed=3, fill=0.45)
+    plans = {n: wf.fft_plan(charge_layer(blob[:n])) for n in range(10, 21)}
+    # two heights with the same FFT plan lengths but other offset ranges (as consecutive
+    # frames have): one kernel spectrum serves both
+    n1, n2 = next(
+        (i, j)
+        for i in plans
+        for j in plans
+        if i < j and (plans[i].padded, plans[i].split) == (plans[j].padded, plans[j].split)
+    )
+    assert (plans[n1].dmin, plans[n1].dmax) != (plans[n2].dmin, plans[n2].dmax)
+    wf._kernel_spectra.cache_clear()
+    for occ in (blob[:n1], blob[:n2]):
+        ref = naive_unit_field(occ)
+        got = wf.normalise_masked(*wf.fft_raw_field(occ), occ)
+        assert angle_deg(got[occ], ref[occ]).max() < MAX_DEG
+    assert wf._kernel_spectra.cache_info().misses == 1
+
+
 def test_kernel_spectra_cached_per_box():
     occ = shapes()["blob"]
     wf._kernel_spectra.cache_clear()
@@ -141,7 +215,8 @@ def test_auto_picks_by_size():
     assert repulsive_field(sparse).method == "direct"
     big = np.zeros((128, 30, 60), bool)  # a human-sized solid: the FFT
     big[2:-2, 5:-5, 5:-5] = True
-    assert wf.choose_method(big) == "fft"
+    assert wf.choose_method(big[2:-2, 5:-5, 5:-5]) == "fft"  # a solid box: nothing to split
+    assert repulsive_field(big).method == "fft"
 
 
 def test_deterministic_and_edge_cases():

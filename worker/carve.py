@@ -154,6 +154,51 @@ def _fg_bbox(s: np.ndarray) -> tuple[int, int, int, int]:
     return int(xs[0]), int(xs[-1]), int(ys[0]), int(ys[-1])
 
 
+HOLE_FRACTION = 0.0013  # of the image area: 400 px at 640x480 (~ a 7 cm hole at 3.5 m)
+
+
+def fill_silhouette_holes(mask: np.ndarray, max_area: int | None = None) -> np.ndarray:
+    """Fill background holes of at most ``max_area`` pixels enclosed by the foreground.
+
+    A visual hull is an intersection, so a hole in one view is a tunnel through the hull:
+    segmentation drop-outs inside the body are the costliest silhouette noise.  Large
+    enclosed background (between the legs when a shadow closes the gap, between arm and
+    torso) is kept: it is real.  This is a pre-step of the pipeline; :func:`carve_hull`
+    itself carves exactly the silhouettes it is given.
+
+    Parameters
+    ----------
+    mask : (h, w) bool
+    max_area : int, optional
+        Pixels; default ``HOLE_FRACTION`` of the image area.  0 returns the mask unchanged.
+
+    Returns
+    -------
+    (h, w) bool, a new array.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if max_area is None:
+        max_area = int(HOLE_FRACTION * mask.size)
+    out = mask.copy()
+    if max_area <= 0:
+        return out
+    # flood the background from a 1-pixel frame: what is left is enclosed background
+    bg = np.ones((mask.shape[0] + 2, mask.shape[1] + 2), np.uint8)
+    bg[1:-1, 1:-1] = ~mask
+    cv2.floodFill(bg, None, (0, 0), 0, flags=4)
+    enclosed = np.ascontiguousarray(bg[1:-1, 1:-1])
+    x0, x1, y0, y1 = _fg_bbox(enclosed.view(bool))
+    if x0 < 0:
+        return out
+    # size each enclosed piece, in its box only (labelling the whole image costs ~2 ms)
+    box = enclosed[y0 : y1 + 1, x0 : x1 + 1]
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(box, connectivity=4)
+    fill = stats[:, cv2.CC_STAT_AREA] <= max_area
+    fill[0] = False  # label 0: not enclosed background
+    out[y0 : y1 + 1, x0 : x1 + 1] |= fill[labels]
+    return out
+
+
 def _tables(rig: Rig, sils: list[np.ndarray]) -> _Tables:
     C = len(sils)
     bboxes = np.empty((C, 4), np.int64)

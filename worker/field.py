@@ -55,7 +55,11 @@ FFT_S_PER_PLOGP = 0.75e-9
 FFT_S_FIXED = 3.0e-4
 #: The float32 direct sum of the split form's remainder costs about this much per pair
 #: (2.5-3x below the float64 sum: 8 SIMD lanes against 4; same bench runs).
-DIRECT32_S_PER_PAIR = 0.13e-9
+DIRECT32_S_PER_PAIR = 0.2e-9
+#: :func:`choose_method` takes the split form only when its predicted cost is below this
+#: share of the whole-box FFT's: the model is rough (the direct sum suffers more than the
+#: FFT when the cores are busy), and a near tie is not worth leaving the plain FFT for.
+SPLIT_GAIN = 0.7
 
 _WORKERS = max(1, min(2, os.cpu_count() or 1))
 
@@ -132,7 +136,7 @@ class FFTPlan:
     split : tuple of 3 int
         Kernel table layout per axis: index ``i`` holds offset ``i`` when ``i <= split``,
         else ``i - L``.  Any ``split`` in ``[dmax, L - 1 + dmin]`` is exact (the other
-        entries are never read); ``L // 2`` is taken where it fits, so the cached
+        entries are never read); the one nearest ``L // 2`` is taken, so the cached
         spectra depend on the FFT lengths alone and are shared by boxes of different
         sizes (consecutive frames).
     """
@@ -176,8 +180,7 @@ def fft_plan(charges: np.ndarray) -> FFTPlan:
             padded.append(both), dmin.append(-n), dmax.append(n)
     split = []
     for length, lo, hi in zip(padded, dmin, dmax, strict=True):
-        h = length // 2
-        split.append(h if hi <= h <= length - 1 + lo else hi)
+        split.append(min(max(length // 2, hi), length - 1 + lo))  # valid, near L // 2
     return FFTPlan(tuple(keep), tuple(out), tuple(padded), tuple(dmin), tuple(dmax), tuple(split))
 
 
@@ -407,11 +410,11 @@ def direct_unit_field(occupancy: np.ndarray, force_order: int = 3) -> np.ndarray
 
 
 def choose_method(occupancy: np.ndarray) -> str:
-    """The exact form predicted to be faster: ``"direct"`` or ``"split"``.
+    """The exact form predicted to be fastest: ``"direct"``, ``"fft"`` or ``"split"``.
 
     The direct sum scales with (object voxels x charges), the FFT with the padded box;
-    a thin or sparse object in a big box favours the direct sum.  The split form
-    (:func:`split_core`) covers the plain FFT (its core may be the whole box).
+    a thin or sparse object in a big box favours the direct sum, a wide one with thin
+    parts (arms out) the split form (:func:`split_core`).
     """
     return _choose(np.asarray(occupancy, dtype=bool))[0]
 
@@ -420,8 +423,11 @@ def _choose(occ: np.ndarray):
     """``(method, core)`` of :func:`choose_method`; ``core`` is ``(lo, hi)`` or None."""
     pairs = float(occ.sum()) * float(charge_layer(occ).sum())
     direct = DIRECT_S_PER_PAIR * pairs
+    fft = float(_fft_cost(np.prod(fft_shape(occ))))
     lo, hi, split = split_core(occ)
-    return ("direct", None) if direct < split else ("split", (lo, hi))
+    if split < SPLIT_GAIN * min(fft, direct):
+        return "split", (lo, hi)
+    return ("direct", None) if direct < fft else ("fft", None)
 
 
 def repulsive_field(
@@ -439,7 +445,7 @@ def repulsive_field(
         Exact form to use: ``"split"`` FFT over a core box plus a float32 direct sum
         for the rest (:func:`split_raw_field`), ``"fft"`` FFT over the whole box
         (:func:`fft_raw_field`), ``"direct"`` float64 direct sum; ``"auto"`` picks
-        ``"split"`` or ``"direct"`` by size (:func:`choose_method`).
+        by size (:func:`choose_method`).
     dtype : {"float32", "float64"}
         FFT working precision (the direct sum always accumulates in float64).
 

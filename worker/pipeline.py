@@ -78,6 +78,7 @@ class Params:
     height: float | None = None
     segment_lengths: dict[str, float] | None = None
     facing_hint: np.ndarray | None = None
+    fill_holes: int | None = None  # px; None: worker.carve.HOLE_FRACTION of the image, 0: off
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -92,6 +93,8 @@ class Params:
             out["subject"] = subject
         if self.facing_hint is not None:
             out["facing_hint"] = self.facing_hint.tolist()
+        if self.fill_holes is not None:
+            out["fill_holes"] = self.fill_holes
         return out
 
 
@@ -145,6 +148,8 @@ def parse_params(params: dict[str, Any] | None) -> Params:
             k: _finite_positive(v, ["params", "subject", "segment_lengths", k])
             for k, v in lengths.items() if v not in (0, None)
         } or None
+    if params.get("fill_holes") is not None:
+        p.fill_holes = _bounded_int(params["fill_holes"], 0, 10**8, ["params", "fill_holes"])
     hint = params.get("facing_hint")
     if hint is not None:
         try:
@@ -155,7 +160,7 @@ def parse_params(params: dict[str, Any] | None) -> Params:
             raise InputError(["params", "facing_hint"], "must be 3 finite numbers, not all zero")
         p.facing_hint = h / np.linalg.norm(h)
     p.extra = {k: v for k, v in params.items()
-               if k not in ("kind", "resolution", "force_order", "subject", "facing_hint")}
+               if k not in ("kind", "resolution", "force_order", "subject", "facing_hint", "fill_holes")}
     return p
 
 
@@ -270,8 +275,10 @@ def _volume_summary(hull) -> dict[str, Any]:
 
 
 def carve_stage(rig: Rig, silhouettes: dict[str, np.ndarray], p: Params):
-    from worker.carve import CarveError, carve_hull
+    from worker.carve import CarveError, carve_hull, fill_silhouette_holes
 
+    if p.fill_holes != 0:
+        silhouettes = {n: fill_silhouette_holes(s, p.fill_holes) for n, s in silhouettes.items()}
     try:
         return carve_hull(rig, silhouettes, resolution=p.resolution)
     except CarveError as exc:
