@@ -157,6 +157,9 @@ def run_case(name, pose, n_cameras, noisy, args) -> dict:
     b = repulsive_field(occ, method="direct").vectors[occ].astype(np.float64)
     ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), (a * b).sum(1)))
     row["fft_err_deg"] = float(ang.max())
+    a = repulsive_field(occ, method=args.method).vectors[occ].astype(np.float64)
+    ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), (a * b).sum(1)))
+    row["field_err_deg"] = float(ang.max())
     row["total_ms"] = row["field_ms"] + row["critical_ms"] + row["streamlines_ms"]
     row["total_fft_ms"] = row["fft_ms"] + row["critical_ms"] + row["streamlines_ms"]
     # the skeleton from the whole-box FFT field (the form before the split one)
@@ -231,6 +234,8 @@ def main() -> None:
         + ", ".join(f"{'x'.join(map(str, r['fft_shape']))}" for r in rows)
         + "; float32 FFT vs float64 direct, max direction error: "
         + ", ".join(f"{r['fft_err_deg']:.4f} deg" for r in rows)
+        + f"; {args.method} field vs float64 direct: "
+        + ", ".join(f"{r['field_err_deg']:.4f} deg" for r in rows)
         + ")"
     )
     if args.compare:

@@ -1,4 +1,5 @@
-# hullskel on one host:            docker compose -p hullskel -f docker/compose.yaml up --build
+# hullskel on one host:            HULLSKEL_API_KEYS=secret1,secret2 \
+#                                    docker compose -p hullskel -f docker/compose.yaml up --build
 # ...with jobs on a Dask cluster:  HULLSKEL_EXECUTOR=dask docker compose -p hullskel \
 #                                    -f docker/compose.yaml --profile dask up --build
 # (more Dask workers: add --scale dask-worker=N).  See docker/README.md.
@@ -14,6 +15,8 @@ services:
       HULLSKEL_WORKERS: "${HULLSKEL_WORKERS:-2}"
       HULLSKEL_EXECUTOR: "${HULLSKEL_EXECUTOR:-process}"
       HULLSKEL_DASK_ADDRESS: "tcp://scheduler:8786"
+      # the container listens on 0.0.0.0: no open API on a network, so a key is required
+      HULLSKEL_API_KEYS: "${HULLSKEL_API_KEYS:?set HULLSKEL_API_KEYS to comma-separated bearer tokens}"
     volumes:
       - hullskel-data:/data
     restart: unless-stopped
