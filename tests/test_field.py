@@ -131,7 +131,8 @@ def _wide_figure() -> np.ndarray:
     return occ
 
 
-def test_split_core_leaves_out_thin_arms_and_auto_takes_it():
+def test_split_core_leaves_out_thin_arms_and_auto_takes_it(monkeypatch):
+    monkeypatch.setattr(wf, "SPLIT_MIN_S", 0.0)  # a human-sized box is too slow a test
     occ = _wide_figure()
     lo, hi, cost = wf.split_core(occ)
     assert lo[2] > 30 and hi[2] < 80  # the core is about the column, not the arm span

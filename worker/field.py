@@ -59,7 +59,10 @@ DIRECT32_S_PER_PAIR = 0.2e-9
 #: :func:`choose_method` takes the split form only when its predicted cost is below this
 #: share of the whole-box FFT's: the model is rough (the direct sum suffers more than the
 #: FFT when the cores are busy), and a near tie is not worth leaving the plain FFT for.
-SPLIT_GAIN = 0.7
+SPLIT_GAIN = 0.6
+#: ... and searches for a core only where the whole-box FFT is predicted to take longer
+#: than this (the search costs 1-2 ms; a standing figure's box, about 15 ms, never gains).
+SPLIT_MIN_S = 0.025
 
 _WORKERS = max(1, min(2, os.cpu_count() or 1))
 
@@ -286,7 +289,18 @@ def _axis_lengths(n_max: int) -> np.ndarray:
     return out
 
 
-def split_core(occupancy: np.ndarray) -> tuple[tuple[int, int, int], tuple[int, int, int], float]:
+@lru_cache(maxsize=8)
+def _intervals(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every ``[a, b)`` with ``0 <= a < b <= n`` as two index arrays (read-only)."""
+    a, b = np.triu_indices(n + 1, 1)
+    a.setflags(write=False)
+    b.setflags(write=False)
+    return a, b
+
+
+def split_core(
+    occupancy: np.ndarray, charges: np.ndarray | None = None
+) -> tuple[tuple[int, int, int], tuple[int, int, int], float]:
     """Core box of the split form and its predicted cost.
 
     The split form (:func:`split_raw_field`) convolves by FFT only inside a core box:
@@ -302,6 +316,8 @@ def split_core(occupancy: np.ndarray) -> tuple[tuple[int, int, int], tuple[int, 
     Parameters
     ----------
     occupancy : (nz, ny, nx) bool
+    charges : optional
+        :func:`charge_layer` of ``occupancy``, if already at hand.
 
     Returns
     -------
@@ -311,7 +327,7 @@ def split_core(occupancy: np.ndarray) -> tuple[tuple[int, int, int], tuple[int, 
         Predicted seconds.
     """
     occ = np.asarray(occupancy, dtype=bool)
-    q = charge_layer(occ)
+    q = charge_layer(occ) if charges is None else charges
     n_obj, n_ch = float(occ.sum()), float(q.sum())
     lo, hi = [0, 0, 0], list(occ.shape)
     lengths = _axis_lengths(max(occ.shape))
@@ -323,7 +339,7 @@ def split_core(occupancy: np.ndarray) -> tuple[tuple[int, int, int], tuple[int, 
             sl_c = tuple(slice(None) if a == axis else slice(lo[a], hi[a] + 2) for a in range(3))
             cum_o = np.concatenate(([0], np.cumsum(occ[sl_o].sum(axis=other))))
             cum_c = np.concatenate(([0], np.cumsum(q[sl_c].sum(axis=other))))
-            a, b = np.triu_indices(occ.shape[axis] + 1, 1)  # every core [a, b)
+            a, b = _intervals(occ.shape[axis])  # every core [a, b)
             n_in = (cum_o[b] - cum_o[a]).astype(np.float64)
             c_in = (cum_c[b + 2] - cum_c[a]).astype(np.float64)
             pairs = (n_obj - n_in) * n_ch + n_in * (n_ch - c_in)
@@ -343,6 +359,7 @@ def split_raw_field(
     force_order: int = 3,
     dtype: str = "float32",
     core: tuple[tuple[int, int, int], tuple[int, int, int]] | None = None,
+    charges: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Raw field components ``(fx, fy, fz)`` by FFT inside a core box plus a direct sum.
 
@@ -360,6 +377,8 @@ def split_raw_field(
     core : (lo, hi), optional
         Core box (object voxel indices per axis ``[z, y, x]``, ``hi`` exclusive);
         default :func:`split_core`.
+    charges : optional
+        :func:`charge_layer` of ``occupancy``, if already at hand.
 
     Returns
     -------
@@ -367,8 +386,8 @@ def split_raw_field(
     at object voxels (meaningless elsewhere).
     """
     occ = np.asarray(occupancy, dtype=bool)
-    lo, hi = core if core is not None else split_core(occ)[:2]
-    q = charge_layer(occ)
+    q = charge_layer(occ) if charges is None else charges
+    lo, hi = core if core is not None else split_core(occ, q)[:2]
     box_o = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
     box_c = tuple(slice(a, b + 2) for a, b in zip(lo, hi, strict=True))
     q_core = q[box_c]
@@ -419,14 +438,16 @@ def choose_method(occupancy: np.ndarray) -> str:
     return _choose(np.asarray(occupancy, dtype=bool))[0]
 
 
-def _choose(occ: np.ndarray):
+def _choose(occ: np.ndarray, q: np.ndarray | None = None):
     """``(method, core)`` of :func:`choose_method`; ``core`` is ``(lo, hi)`` or None."""
-    pairs = float(occ.sum()) * float(charge_layer(occ).sum())
+    q = charge_layer(occ) if q is None else q
+    pairs = float(occ.sum()) * float(q.sum())
     direct = DIRECT_S_PER_PAIR * pairs
-    fft = float(_fft_cost(np.prod(fft_shape(occ))))
-    lo, hi, split = split_core(occ)
-    if split < SPLIT_GAIN * min(fft, direct):
-        return "split", (lo, hi)
+    fft = float(_fft_cost(np.prod(fft_plan(q).padded)))
+    if min(fft, direct) > SPLIT_MIN_S:
+        lo, hi, split = split_core(occ, q)
+        if split < SPLIT_GAIN * min(fft, direct):
+            return "split", (lo, hi)
     return ("direct", None) if direct < fft else ("fft", None)
 
 
@@ -463,10 +484,11 @@ def repulsive_field(
     box = _bounding_box(occ)
     sub = occ[box]
     core = None
+    q = charge_layer(sub)
     if method == "auto":
-        method, core = _choose(sub)
+        method, core = _choose(sub, q)
     if method == "split":
-        fx, fy, fz = split_raw_field(sub, force_order, dtype, core)
+        fx, fy, fz = split_raw_field(sub, force_order, dtype, core, q)
         vec_sub = normalise_masked(fx, fy, fz, sub)
     elif method == "fft":
         fx, fy, fz = fft_raw_field(sub, force_order, dtype)
@@ -478,7 +500,7 @@ def repulsive_field(
     vectors = np.zeros(occ.shape + (3,), dtype=np.float32)
     vectors[box] = vec_sub
     lo = np.array([sl.start for sl in box[::-1]], dtype=np.int64)  # (x0, y0, z0)
-    charges = np.argwhere(charge_layer(sub))[:, ::-1] - 1 + lo
+    charges = np.argwhere(q)[:, ::-1] - 1 + lo
     return Field(
         vectors=vectors,
         divergence=unit_divergence(vectors, occ),

@@ -655,7 +655,7 @@ def curve_skeleton(
         Share (%) of divergence minima used as level-2 seeds.
     max_seeds : int, optional
         Cap on level-2 seeds.
-    method : {"auto", "fft", "direct"}
+    method : {"auto", "fft", "direct", "split"}
         Field computation.
     params : TraceParams, optional
         Other streamline settings; ``seed_percent`` and ``max_seeds`` override its fields.
