@@ -440,7 +440,10 @@ class Store:
             self.mark_storage_error(exc.reason)
             raise
         if not ok and volume is not None:
-            (self.volumes_dir / f"{job_id}.npz").unlink(missing_ok=True)
+            # the job had already ended: keep the file only if that first ending stored it
+            rows = self._q("SELECT status, has_volume FROM jobs WHERE id = ?", (job_id,))
+            if not (rows and rows[0]["status"] == "succeeded" and rows[0]["has_volume"]):
+                (self.volumes_dir / f"{job_id}.npz").unlink(missing_ok=True)
         return ok
 
     def result_text(self, job_id: str) -> str | None:

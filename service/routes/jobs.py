@@ -278,8 +278,11 @@ async def get_volume(request: Request, job_id: str, tenant: str | None = Depends
                            f"job {job_id} is {job['status']} ({job['kind']} job)"
                            + ("" if job["kind"] == "carve" else "; only carve jobs keep a volume"),
                            slug="not-ready")
-    return FileResponse(store_of(request).volume_path(job_id), media_type="application/octet-stream",
-                        filename=f"{job_id}.npz")
+    path = store_of(request).volume_path(job_id)
+    if not path.is_file():  # never a bare 500: say what is missing
+        raise ProblemError(409, "Volume not available", f"job {job_id}'s volume file is missing",
+                           slug="not-ready")
+    return FileResponse(path, media_type="application/octet-stream", filename=f"{job_id}.npz")
 
 
 @router.delete("/{job_id}", response_model=Job,
