@@ -30,20 +30,8 @@ from typing import Any
 import numpy as np
 
 from worker.camera import UNIT_MM
+from worker.joint_set import BONES, JOINT_NAMES  # re-exported: the public vocabulary
 
-JOINT_NAMES: tuple[str, ...] = (
-    "torso", "neck", "head",
-    "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle",
-    "left_shoulder", "left_elbow", "left_wrist",
-    "right_shoulder", "right_elbow", "right_wrist",
-)  # fmt: skip
-BONES: tuple[tuple[str, str], ...] = (
-    ("torso", "neck"), ("neck", "head"),
-    ("torso", "left_hip"), ("left_hip", "left_knee"), ("left_knee", "left_ankle"),
-    ("torso", "right_hip"), ("right_hip", "right_knee"), ("right_knee", "right_ankle"),
-    ("neck", "left_shoulder"), ("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"),
-    ("neck", "right_shoulder"), ("right_shoulder", "right_elbow"), ("right_elbow", "right_wrist"),
-)  # fmt: skip
 FORMATS = ("bvh", "trc", "csv", "json")
 _IDX = {n: i for i, n in enumerate(JOINT_NAMES)}
 

@@ -19,20 +19,8 @@ from typing import Any
 import numpy as np
 
 from worker.camera import Rig, RigError, parse_rig
+from worker.joint_set import BONES, JOINT_NAMES
 
-JOINT_NAMES = [
-    "torso", "neck", "head",
-    "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle",
-    "left_shoulder", "left_elbow", "left_wrist",
-    "right_shoulder", "right_elbow", "right_wrist",
-]  # fmt: skip
-BONES = [
-    ("torso", "neck"), ("neck", "head"),
-    ("torso", "left_hip"), ("left_hip", "left_knee"), ("left_knee", "left_ankle"),
-    ("torso", "right_hip"), ("right_hip", "right_knee"), ("right_knee", "right_ankle"),
-    ("neck", "left_shoulder"), ("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"),
-    ("neck", "right_shoulder"), ("right_shoulder", "right_elbow"), ("right_elbow", "right_wrist"),
-]  # fmt: skip
 SEGMENT_LENGTH_NAMES = (
     "torso_neck", "neck_head", "torso_hip", "hip_knee", "knee_ankle",
     "neck_shoulder", "shoulder_elbow", "elbow_wrist",

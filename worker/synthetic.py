@@ -55,20 +55,8 @@ import numpy as np
 from numba import njit
 
 from worker.camera import Camera, Rig, parse_rig, project_points_kernel
+from worker.joint_set import BONES, JOINT_NAMES  # re-exported: the public vocabulary
 
-JOINT_NAMES: tuple[str, ...] = (
-    "torso", "neck", "head",
-    "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle",
-    "left_shoulder", "left_elbow", "left_wrist",
-    "right_shoulder", "right_elbow", "right_wrist",
-)  # fmt: skip
-BONES: tuple[tuple[str, str], ...] = (
-    ("torso", "neck"), ("neck", "head"),
-    ("torso", "left_hip"), ("left_hip", "left_knee"), ("left_knee", "left_ankle"),
-    ("torso", "right_hip"), ("right_hip", "right_knee"), ("right_knee", "right_ankle"),
-    ("neck", "left_shoulder"), ("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"),
-    ("neck", "right_shoulder"), ("right_shoulder", "right_elbow"), ("right_elbow", "right_wrist"),
-)  # fmt: skip
 PARAMETRIC_POSES: tuple[str, ...] = (
     "stand", "walk", "a_pose", "t_pose", "arms_up", "kick", "stoop", "crouch",
 )  # fmt: skip
