@@ -23,6 +23,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from service.progress import ProgressBar  # noqa: E402
 from worker import segment as S  # noqa: E402
 from worker.calibration import load_calibration  # noqa: E402
 from worker.camera import parse_rig  # noqa: E402
@@ -95,6 +96,8 @@ def pose2sim(frames_idx: list[int], refine: bool, grabcut: bool) -> None:
     plates, rois, masks_all = {}, {}, {}
     chosen: dict[int, dict[str, dict[str, np.ndarray]]] = {f: {} for f in frames_idx}
     plate_tiles, cover = [], {}
+    bar = ProgressBar(len(rig.cameras), "cameras (decode, plate, segment)")
+    bar.update(0)
     for i, cam in enumerate(rig.cameras):
         t = time.perf_counter()
         raw = read_video(P2S / "videos" / f"cam0{i + 1}.mp4")
@@ -137,6 +140,8 @@ def pose2sim(frames_idx: list[int], refine: bool, grabcut: bool) -> None:
               f"segment {time.perf_counter() - t - t_plate:.1f} s; median-plate fg fraction in ROI "
               f"{np.round(fg, 3).tolist()}")
         del F
+        bar.advance(note=cam.name)
+    bar.close()
     IMG.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(IMG / "pose2sim_plates.png"), np.vstack([np.hstack(plate_tiles[:2]), np.hstack(plate_tiles[2:])]))
     for f in frames_idx:
