@@ -4,9 +4,16 @@
 
 Overhead = client-observed latency of one frame (submit, queue, worker hand-off, result,
 long-poll wake-up; sequential, nothing else queued) minus the pipeline's own
-``timings_ms.total``.  A ``noop`` run (``worker.pool:noop_job``: no decoding, no numerics)
-measures the same path with a pipeline that costs nothing.  Throughput submits ``--frames``
-frames at once through the async SDK and times until the last one is done.
+``timings_ms.total``.  ``timings_ms.total`` includes ``timings_ms.decode`` (PNG decoding and
+rig parsing in the worker), so ``overhead`` counts decoding as pipeline; ``overhead_with_decode``
+(= latency - total + decode) counts it as service overhead, as issue 5's wording does.
+The phases (from the job's own created/started/finished stamps, ms resolution) split the
+overhead: ``submit`` (client POST until the job row exists), ``queue`` (until the worker starts
+it), ``worker_extra`` (started to stored, minus the pipeline) and ``deliver`` (stored until
+the client holds the long-poll answer).  A ``noop`` run (``worker.pool:noop_job``: no
+decoding, no numerics) measures the same path with a pipeline that costs nothing.
+Throughput submits ``--frames`` frames at once through the async SDK and times until the
+last one is done.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import statistics
 import sys
 import tempfile
 import time
+from datetime import datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,23 +35,45 @@ from service.client import AsyncClient, Client, read_capture  # noqa: E402
 from service.demo import LocalServer  # noqa: E402
 
 
+def _stamp(text: str) -> float:
+    return datetime.fromisoformat(text.replace("Z", "+00:00")).timestamp()
+
+
 def overhead(url: str, rig: dict, pngs: dict, params: dict, n: int) -> dict:
-    lat, pipe = [], []
+    rows: list[dict[str, float]] = []
     with Client(url) as hs:
         hs.wait(hs.submit(rig=rig, silhouettes=pngs, params=params).id, timeout=600)  # warm
         for _ in range(n):
-            t0 = time.perf_counter()
+            t0 = time.time()
             job = hs.submit(rig=rig, silhouettes=pngs, params=params)
             job = hs.wait(job.id, timeout=600)
-            lat.append((time.perf_counter() - t0) * 1e3)
+            t1 = time.time()
             if job.status != "succeeded":
                 raise RuntimeError(f"job {job.id} {job.status}: {job.error}")
-            pipe.append(float(job.result.timings_ms.get("total", 0.0)))
-    over = [a - b for a, b in zip(lat, pipe, strict=True)]
-    return {"latency_ms_median": statistics.median(lat),
-            "pipeline_ms_median": statistics.median(pipe),
-            "overhead_ms_median": statistics.median(over),
-            "overhead_ms_p90": sorted(over)[int(0.9 * (len(over) - 1))]}
+            total = float(job.result.timings_ms.get("total", 0.0))
+            decode = float(job.result.timings_ms.get("decode", 0.0))
+            created, started, finished = (_stamp(job.created_at), _stamp(job.started_at),
+                                          _stamp(job.finished_at))
+            lat = (t1 - t0) * 1e3
+            rows.append({"latency": lat, "pipeline": total, "decode": decode,
+                         "overhead": lat - total, "overhead_with_decode": lat - total + decode,
+                         "submit": (created - t0) * 1e3, "queue": (started - created) * 1e3,
+                         "worker_extra": (finished - started) * 1e3 - total,
+                         "deliver": (t1 - finished) * 1e3})
+
+    def med(k: str) -> float:
+        return statistics.median(r[k] for r in rows)
+
+    def p90(k: str) -> float:
+        return sorted(r[k] for r in rows)[int(0.9 * (len(rows) - 1))]
+
+    return {"latency_ms_median": med("latency"), "pipeline_ms_median": med("pipeline"),
+            "decode_ms_median": med("decode"),
+            "overhead_ms_median": med("overhead"), "overhead_ms_p90": p90("overhead"),
+            "overhead_with_decode_ms_median": med("overhead_with_decode"),
+            "overhead_with_decode_ms_p90": p90("overhead_with_decode"),
+            "phases_ms_median": {k: round(med(k), 2)
+                                 for k in ("submit", "queue", "worker_extra", "deliver")}}
 
 
 async def _throughput(url: str, rig: dict, pngs: dict, params: dict, n: int) -> float:
@@ -89,7 +119,9 @@ def main() -> int:
         report["runs"].append(row)
         print(f"{label:<9} workers={workers}  latency {row['latency_ms_median']:7.1f} ms  "
               f"pipeline {row['pipeline_ms_median']:7.1f} ms  overhead {row['overhead_ms_median']:5.1f} ms "
-              f"(p90 {row['overhead_ms_p90']:5.1f})  {row['frames_per_s']:6.2f} frames/s", flush=True)
+              f"(p90 {row['overhead_ms_p90']:5.1f}; with decode {row['overhead_with_decode_ms_median']:5.1f}, "
+              f"p90 {row['overhead_with_decode_ms_p90']:5.1f})  {row['frames_per_s']:6.2f} frames/s  "
+              f"phases {row['phases_ms_median']}", flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")

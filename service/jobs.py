@@ -550,12 +550,18 @@ class JobManager:
             if outcome.get("worker"):
                 extra["attempts"] = job["attempts"] + 1
         if outcome["ok"] and not job["cancel_requested"]:
-            result = dict(outcome["result"])
-            volume = result.pop("volume_npz", None)
-            preview = result.pop("preview_png", None)
+            if "result_json" in outcome:  # serialised once, in the worker (run_task_json)
+                text, blobs = outcome["result_json"], outcome.get("result_blobs") or {}
+            else:
+                blobs = dict(outcome["result"])
+                text = None
+            volume = blobs.pop("volume_npz", None)
+            preview = blobs.pop("preview_png", None)
+            if text is None:
+                text = dumps(blobs)
             if isinstance(preview, bytes):
                 save_preview(self.store.data_dir, job_id, preview)
-            done = self.store.finish_job(job_id, "succeeded", result=dumps(result), volume=volume,
+            done = self.store.finish_job(job_id, "succeeded", result=text, volume=volume,
                                          stage="done", progress=1.0, **extra)
             status = "succeeded"
         elif job["cancel_requested"] or outcome["error"]["kind"] == "cancelled":
@@ -590,10 +596,10 @@ class JobManager:
 
     def _ended(self, job_id: str, status: str) -> None:
         self.store.drop_inputs(job_id)
+        self._wake(job_id)  # long-polls answer now; the bookkeeping below can follow
         self.executor.forget(job_id)
         self.metrics.finished.labels(status).inc()
         log.info("job %s", status, extra={"job_id": job_id})
-        self._wake(job_id)
 
     def _recover_pool(self) -> None:
         """A worker died: wait for the pool's other jobs to fail too, blame, rebuild, requeue."""
@@ -859,23 +865,34 @@ class JobManager:
             self._ended(job_id, "cancelled")
         return self.store.get_job(job_id), True  # type: ignore[return-value]
 
-    async def wait(self, job_id: str, timeout: float, tenant: str | None = None) -> dict | None:
-        """The job once it is terminal, or after ``timeout`` seconds, whichever first."""
+    async def wait(self, job_id: str, timeout: float, tenant: str | None = None,
+                   fetch: Any = None) -> Any:
+        """The job once it is terminal, or after ``timeout`` seconds, whichever first.
+
+        ``fetch(job_id, tenant)`` reads it (default ``store.get_job``); one that returns
+        ``(job, extra)`` lets a route read the job and build its answer in one thread hop.
+        """
         from starlette.concurrency import run_in_threadpool
+
+        fetch = fetch or self.store.get_job
+
+        def job_of(got: Any) -> dict | None:
+            return got[0] if isinstance(got, tuple) else got
 
         ev = self._waiters.get(job_id)
         if ev is None:
             ev = self._waiters[job_id] = asyncio.Event()
-        job = await run_in_threadpool(self.store.get_job, job_id, tenant)
+        got = await run_in_threadpool(fetch, job_id, tenant)
+        job = job_of(got)
         if job is None or job["status"] in TERMINAL or timeout <= 0:
             if job is None or job["status"] in TERMINAL:
                 self._waiters.pop(job_id, None)
-            return job
+            return got
         try:
             await asyncio.wait_for(ev.wait(), timeout)
         except TimeoutError:
             pass
-        return await run_in_threadpool(self.store.get_job, job_id, tenant)
+        return await run_in_threadpool(fetch, job_id, tenant)
 
 
 def _parse_ts(text: str) -> float:

@@ -21,6 +21,7 @@ thread caps set before a worker starts take effect before numpy/numba load.
 from __future__ import annotations
 
 import importlib
+import json
 import logging
 import os
 import socket
@@ -171,6 +172,39 @@ def run_task(job_fn: str, job_id: str, payload: dict, sink: Any = None,
     return {**base, "ok": True, "result": result}
 
 
+def _json_default(obj: Any) -> Any:
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    if hasattr(obj, "item"):
+        return obj.item()
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+BLOB_KEYS = ("volume_npz", "preview_png")  # bytes a result carries beside its JSON
+
+
+def run_task_json(job_fn: str, job_id: str, payload: dict) -> dict:
+    """:func:`run_task`, with a successful result serialised here, in the worker, once.
+
+    The outcome then has ``result_json`` (compact JSON text, stored and served as is) and
+    ``result_blobs`` (the bytes fields) instead of ``result``, so the service neither walks
+    nor re-encodes thousands of floats.  A result that cannot be encoded (NaN) stays a dict:
+    the service then refuses it exactly as before.
+    """
+    outcome = run_task(job_fn, job_id, payload)
+    result = outcome.get("result")
+    if outcome.get("ok") and isinstance(result, dict):
+        rest = {k: v for k, v in result.items() if k not in BLOB_KEYS}
+        try:
+            text = json.dumps(rest, default=_json_default, allow_nan=False, separators=(",", ":"))
+        except (TypeError, ValueError):
+            return outcome
+        del outcome["result"]
+        outcome["result_json"] = text
+        outcome["result_blobs"] = {k: result[k] for k in BLOB_KEYS if k in result}
+    return outcome
+
+
 def describe_error(exc: BaseException) -> dict:
     """A picklable description of a job's exception (PipelineError/InputError by duck typing)."""
     step = getattr(exc, "step", None)
@@ -274,7 +308,7 @@ class ProcessExecutor:
             pool = self._pool
         if pool is None:
             raise BrokenProcessPool("the pool is not running")
-        return pool.submit(run_task, self.job_fn, job_id, payload)
+        return pool.submit(run_task_json, self.job_fn, job_id, payload)
 
     def is_worker_death(self, exc: BaseException) -> bool:
         return isinstance(exc, BrokenProcessPool)

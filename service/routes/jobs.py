@@ -59,6 +59,31 @@ def job_view(job: dict[str, Any], store: Any) -> dict[str, Any]:
     }
 
 
+def job_view_json(job: dict[str, Any], store: Any) -> str:
+    """:func:`job_view` as JSON text, the stored result spliced in as is (never re-parsed)."""
+    view = job_view({**job, "status": "queued"}, store)  # every field but the result
+    view["status"] = job["status"]
+    text = store.result_text(job["id"]) if job["status"] == "succeeded" else None
+    if not text:
+        return dumps(view)
+    keys = list(view)
+    at = keys.index("result")
+    head = dumps({k: view[k] for k in keys[:at]})
+    tail = dumps({k: view[k] for k in keys[at + 1:]})
+    return f'{head[:-1]},"result":{text},{tail[1:]}'
+
+
+def _fetch_view(store: Any) -> Any:
+    def fetch(job_id: str, tenant: str | None) -> tuple[dict | None, str | None]:
+        job = store.get_job(job_id, tenant)
+        return job, (job_view_json(job, store) if job is not None else None)
+    return fetch
+
+
+def _text_response(text: str, status: int = 200, headers: dict | None = None) -> Response:
+    return Response(text, status_code=status, media_type="application/json", headers=headers)
+
+
 def _json_response(body: Any, status: int = 200, headers: dict | None = None) -> Response:
     return Response(dumps(body), status_code=status, media_type="application/json",
                     headers=headers)
@@ -182,8 +207,8 @@ async def submit_job(request: Request,
     headers = {"Location": f"/v1/jobs/{job['id']}", "Retry-After": str(manager.retry_after())}
     if replayed:
         headers["Idempotent-Replayed"] = "true"
-    view = await run_in_threadpool(job_view, job, store_of(request))
-    return _json_response(view, 202, headers)
+    view = await run_in_threadpool(job_view_json, job, store_of(request))
+    return _text_response(view, 202, headers)
 
 
 @router.get("", response_model=JobList)
@@ -210,10 +235,10 @@ async def list_jobs(request: Request, status: JobStatus | None = None,
         if len(rows) > limit:
             rows = rows[:limit]
             token = base64.urlsafe_b64encode(str(rows[-1]["seq"]).encode()).decode()
-        return [job_view(r, store) for r in rows], token
+        return [job_view_json(r, store) for r in rows], token
 
     views, token = await run_in_threadpool(page)
-    return _json_response({"jobs": views, "next_page_token": token})
+    return _text_response(f'{{"jobs":[{",".join(views)}],"next_page_token":{dumps(token)}}}')
 
 
 def _get(request: Request, job_id: str, tenant: str | None = None) -> dict:
@@ -239,16 +264,21 @@ async def get_job(request: Request, job_id: str,
                                              description="hold up to this many seconds (max 30) "
                                                          "until the job is done"),
                   tenant: str | None = Depends(authorize)):
-    job = await _aget(request, job_id, tenant)
-    manager = manager_of(request)
-    if wait:
-        job = await manager.wait(job_id, min(wait, request.app.state.settings.max_wait_s),
-                                 tenant) or job
+    manager, store = manager_of(request), store_of(request)
+    fetch = _fetch_view(store)
+    if tenant is None:  # as _get does
+        tenant = getattr(request.state, "tenant", None)
+    if wait:  # one thread hop per read: the job and its answer together
+        job, view = await manager.wait(job_id, min(wait, request.app.state.settings.max_wait_s),
+                                       tenant, fetch=fetch)
+    else:
+        job, view = await run_in_threadpool(fetch, job_id, tenant)
+    if job is None:
+        raise ProblemError(404, "Not found", f"no job {job_id[:128]}", slug="not-found")
     headers = None
     if job["status"] in ("queued", "running"):
         headers = {"Retry-After": str(manager.retry_after())}
-    view = await run_in_threadpool(job_view, job, store_of(request))
-    return _json_response(view, 200, headers)
+    return _text_response(view, 200, headers)
 
 
 @router.get("/{job_id}/result", response_model=Result,
@@ -291,5 +321,5 @@ async def get_volume(request: Request, job_id: str, tenant: str | None = Depends
 async def cancel_job(request: Request, job_id: str, tenant: str | None = Depends(authorize)):
     """Cancel a queued job (200) or a running one (202: it stops at its next stage)."""
     job, done = await run_in_threadpool(manager_of(request).cancel, job_id, tenant)
-    view = await run_in_threadpool(job_view, job, store_of(request))
-    return _json_response(view, 200 if done else 202)
+    view = await run_in_threadpool(job_view_json, job, store_of(request))
+    return _text_response(view, 200 if done else 202)
