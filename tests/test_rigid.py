@@ -204,3 +204,64 @@ def test_junk_skeletons_never_crash(seed):
         assert exc.step in ("torso", "linking")
     else:
         _check(r)
+
+
+def _without_bone(joints, a, b):
+    return [p for p, ch in zip(bone_polylines(joints), [(x, y) for c in CHAINS for x, y in
+                                                        zip(c[:-1], c[1:], strict=True)],
+                               strict=True) if ch != (a, b)]
+
+
+def test_forearm_missing_from_the_skeleton_continues_the_upper_arm():
+    """The skeleton stops at the elbow but the volume holds the (straight) forearm."""
+    body = posed_body("a_pose")
+    occ, origin = voxelize_body(body, 20.0)
+    polys = _without_bone(body.joints, "left_elbow", "left_wrist")
+    r = rigid_skeleton(polys, _Hull(occ, origin, 20.0), [0, 0, 1.0])
+    _check(r)
+    fore = np.linalg.norm(body.joints["left_wrist"] - body.joints["left_elbow"])
+    assert np.linalg.norm(r.joints["left_wrist"] - body.joints["left_wrist"]) < 0.3 * fore
+
+
+def test_forearm_missing_from_skeleton_and_volume_is_hedged():
+    """Nothing shows the forearm: the wrist goes part of the way along the upper arm."""
+    from worker.rigid import MISSING_BONE_SHARE, _reach
+
+    path = np.array([[0.0, 0, 0], [0, 0, -100.0], [0, 0, -200.0]])
+    p, _, ok = _reach(path, path[-1], 150.0, 2, straight=np.array([0, 0, -1.0]))
+    assert not ok and np.allclose(p, [0, 0, -200.0 - MISSING_BONE_SHARE * 150.0])
+    p, _, _ = _reach(path, path[-1], 150.0, 2, straight=np.array([0, 0, -1.0]),
+                     occ_test=lambda a, d, n: 1.0)
+    assert np.allclose(p, [0, 0, -350.0])
+    p, _, _ = _reach(path, path[0], 300.0)  # path ends short: towards its end
+    assert np.allclose(p, [0, 0, -300.0])
+
+
+def test_pinned_stand_with_shadow_and_holes_keeps_the_torso():
+    """Regression: a leg path looping up through the pelvis put the torso ~15 cm low."""
+    from worker.pipeline import carve_stage, parse_params
+    from worker.streamlines import curve_skeleton
+
+    cap = make_capture("stand", 7, "realistic", seed=1)
+    hull = carve_stage(cap.rig, cap.silhouettes, parse_params({}))
+    sk = curve_skeleton(hull.occupancy, hull.origin, hull.voxel_size)
+    r = rigid_skeleton(sk.polylines, hull, cap.rig.up, {})
+    _check(r)
+    assert np.linalg.norm(r.joints["torso"] - cap.joints["torso"]) < 70.0
+    assert np.mean(list(mpjpe(r.joints, cap.joints).values())) < 90.0
+
+
+def test_standing_shank_missing_from_the_volume_recovers_the_stature():
+    """One view lost the standing shank and foot: the hull's extent is ~ a shank short of
+    the stature; the continued shank gives it back (lengths estimated, none given)."""
+    body = posed_body("kick")  # the right leg kicks, the left stands
+    parts = [p for p in body.parts if p not in ("left_shank", "left_foot")]
+    occ, origin = voxelize_body(body.subset(parts), 20.0)
+    polys = _without_bone(body.joints, "left_knee", "left_ankle")
+    r = rigid_skeleton(polys, _Hull(occ, origin, 20.0), [0, 0, 1.0])
+    _check(r)
+    H = body.subject.height
+    extent = (np.ptp(np.nonzero(occ.any(axis=(1, 2)))[0]) + 1) * 20.0
+    assert extent < 0.8 * H  # the premise: the hull alone is far too short
+    assert r.height > 0.88 * H
+    assert np.linalg.norm(r.joints["left_ankle"] - body.joints["left_ankle"]) < 0.1 * H

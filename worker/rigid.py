@@ -8,12 +8,16 @@ hips along the same line; left/right takes the lateral line's sign from anatomy 
 point forward, knees bend forward, elbows backward). A limb that the skeleton does not show (merged into the trunk,
 cut off by a bad silhouette) is filled in from the anatomy with a low confidence and a
 warning, so that every frame the torso and spine can be found for yields all 15 joints;
-otherwise :class:`RigidError` names the step that could not proceed.
+otherwise :class:`RigidError` names the step that could not proceed. A distal bone the
+skeleton stops short of (a forearm or shank cut away by one view's silhouette) continues
+the proximal bone (:func:`_reach`); a continued standing shank that lands below the
+volume also gives back the stature the hull's extent lost.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -174,7 +178,45 @@ def rigid_skeleton(polylines: list[np.ndarray], hull: Any, up: np.ndarray,
     if height_given is None:
         height = _skeleton_height(seg, height_hull)
     lengths = segment_lengths(height, lengths_given)
-    return _joints(seg, occ, origin, voxel, up, height, lengths, hint, spacing, warnings)
+    filled: list[tuple[np.ndarray, np.ndarray]] = []
+    rigid = _joints(seg, occ, origin, voxel, up, height, lengths, hint, spacing, list(warnings),
+                    filled)
+    if height_given is None and filled:
+        # An ankle continued below the volume's lowest point: the standing shank and foot
+        # are missing from the hull (one view lost them), so the hull's extent is short of
+        # the stature. The stature then reaches from the top down to that ankle plus the
+        # ankle's height above the sole; a few rounds settle the lengths it scales.
+        top = float(np.max(_along_up(occ, origin, voxel, up))) + 0.5 * voxel
+        bottom = top - height_hull
+        for _ in range(3):
+            if not filled:
+                break
+            # only a leg whose skeleton runs down to the volume's bottom (the volume
+            # stops where the leg does) and whose ankle lands below it
+            low = min((float(a @ up) for a, end in filled
+                       if float(end @ up) < bottom + 0.06 * height), default=math.inf)
+            if low > bottom - 0.02 * height:
+                break
+            height = min(max(height, (top - low) / (1.0 - ANKLE_ABOVE_SOLE)),
+                         MAX_STATURE_GAIN * height_hull)
+            filled = []
+            rigid = _joints(seg, occ, origin, voxel, up, height,
+                            segment_lengths(height, lengths_given), hint, spacing, list(warnings),
+                            filled)
+    return rigid
+
+
+#: The ankle joint's height above the sole, in statures (Winter: 0.039 H).
+ANKLE_ABOVE_SOLE = 0.039
+#: The stature recovered from a continued shank stays within this factor of the hull's
+#: extent (a shank is ~0.25 H).
+MAX_STATURE_GAIN = 1.35
+
+
+def _along_up(occ: np.ndarray, origin: np.ndarray, voxel: float, up: np.ndarray) -> np.ndarray:
+    """World coordinate along ``up`` of every occupied voxel centre."""
+    iz, iy, ix = np.nonzero(occ)
+    return float(origin @ up) + voxel * (np.column_stack([ix, iy, iz]).astype(np.float64) @ up)
 
 
 def _skeleton_height(seg: Segmentation, height_hull: float) -> float:
@@ -189,7 +231,9 @@ def _skeleton_height(seg: Segmentation, height_hull: float) -> float:
 
 def _joints(seg: Segmentation, occ: np.ndarray, origin: np.ndarray, voxel: float,
             up: np.ndarray, height: float, L: dict[str, float], hint: np.ndarray | None,
-            spacing: float, warnings: list[str]) -> Rigid:
+            spacing: float, warnings: list[str],
+            shank_filled: list[tuple[np.ndarray, np.ndarray]] | None = None) -> Rigid:
+    shank_filled = [] if shank_filled is None else shank_filled
     torso = seg.points[seg.torso_index].copy()
     conf: dict[str, float] = {}
     conf["torso"] = 0.9
@@ -219,12 +263,20 @@ def _joints(seg: Segmentation, occ: np.ndarray, origin: np.ndarray, voxel: float
         chain = np.concatenate([legs[0].path[ja::-1], spine[1:]])
         trunk = np.concatenate([chain, legs[1].path[:jb + 1]])
         t2, _, ok = step_along(chain, junction, TORSO_ABOVE_JUNCTION * height)
+        if ok and (t2 - junction) @ up < 0.5 * TORSO_ABOVE_JUNCTION * height:
+            # The step must go up the spine. A leg path that loops up through the pelvis
+            # before turning down puts the junction above the torso point (which sits too
+            # low), and the chain then leads down into the legs: step up the spine from
+            # its point nearest the junction instead.
+            chain = spine[_nearest(spine, junction):]
+            t2, _, ok = step_along(chain, junction, TORSO_ABOVE_JUNCTION * height)
+            ok = ok and (t2 - junction) @ up > 0.5 * TORSO_ABOVE_JUNCTION * height
         if ok:
             torso = t2
             spine = np.concatenate([[torso], chain[_nearest(chain, torso) + 1:]])
     neck, k, ok = step_along(spine, torso, L["torso_neck"])
     conf["neck"] = spine_conf * (1.0 if ok else 0.4)
-    head, _, ok = step_along(spine, neck, L["neck_head"], k)
+    head, _, ok = step_along(spine, neck, L["neck_head"], k + 1)
     if not ok:  # the head's skeleton ends near its centre: stay on the spine's line
         head = neck + unit(spine[-1] - neck) * L["neck_head"] if np.any(spine[-1] - neck) else head
     conf["head"] = spine_conf * (1.0 if ok else 0.6)
@@ -257,6 +309,9 @@ def _joints(seg: Segmentation, occ: np.ndarray, origin: np.ndarray, voxel: float
             if np.linalg.norm(d - (d @ axis) * axis) > 1e-6 * height:
                 break
 
+    def line_occ(a: np.ndarray, d: np.ndarray, length: float) -> float:
+        return _line_occupancy(occ, origin, voxel, a, d, length)
+
     # Legs: hips beside the pelvis along the lateral line (the skeleton's legs meet
     # medially, the femoral heads are lateral), then hip -> knee -> ankle along each leg.
     drop = min(HIP_BELOW_TORSO * height, 0.95 * L["torso_hip"])
@@ -268,8 +323,11 @@ def _joints(seg: Segmentation, occ: np.ndarray, origin: np.ndarray, voxel: float
         c = 0.9 - 0.4 * leg.tightness if leg.linked else 0.1
         hip = hip_mid + leg_signs[i] * half * lat
         knee, k, ok2 = step_along(leg.path, hip, L["hip_knee"], leg_start[i])
-        shin = step_along(leg.path, knee, 0.5 * L["knee_ankle"], k)[0]
-        ankle, k, ok3 = _reach(leg.path, knee, L["knee_ankle"], k)
+        shin = step_along(leg.path, knee, 0.5 * L["knee_ankle"], k + 1)[0]
+        ankle, k, ok3 = _reach(leg.path, knee, L["knee_ankle"], k + 1, knee - hip, line_occ,
+                               share=MISSING_SHANK_SHARE)
+        if not ok3 and np.linalg.norm(ankle - leg.path[-1]) > 0.4 * L["knee_ankle"]:
+            shank_filled.append((ankle, leg.path[-1]))  # most of the shank is off the skeleton
         leg_joints.append({"hip": hip, "knee": knee, "ankle": ankle, "sign": leg_signs[i],
                            "shin": shin, "bent": ok2,
                            "conf": (c, c * (1 if ok2 else .4), c * (1 if ok3 else .4)),
@@ -277,7 +335,7 @@ def _joints(seg: Segmentation, occ: np.ndarray, origin: np.ndarray, voxel: float
 
     # Arms: shoulders beside the neck, elbow and wrist along each arm.
     arm_signs = (1.0, -1.0) if (uppers[0] - uppers[1]) @ lat >= 0 else (-1.0, 1.0)
-    arm_joints = [_arm_joints(arm, part, sgn, lat, neck, L)
+    arm_joints = [_arm_joints(arm, part, sgn, lat, neck, L, line_occ)
                   for arm, part, sgn in zip(arms, arm_parts, arm_signs, strict=True)]
 
     # Left / right: which way along the lateral line is the subject's left.
@@ -384,17 +442,39 @@ def _facing(leg_joints: list[dict], arm_joints: list[dict], occ: np.ndarray,
     return score, conf
 
 
+#: Where a distal bone is missing entirely (the path stops at the elbow), the joint is
+#: put this share of the bone's length along the proximal bone's direction: a forearm
+#: cut away by a silhouette hole mostly continues the upper arm, one folded onto the
+#: chest (jogging, punching) leaves the skeleton at the elbow too; halfway hedges both.
+MISSING_BONE_SHARE = 0.5
+#: The same for a missing shank (knee to ankle): legs fold far less often than arms, and
+#: a shank cut away by one view's silhouette (it matched the background) continues the
+#: thigh.
+MISSING_SHANK_SHARE = 1.0
+
+
 def _reach(path: np.ndarray, origin: np.ndarray, length: float,
-           start: int = 0) -> tuple[np.ndarray, int, bool]:
+           start: int = 0, straight: np.ndarray | None = None,
+           occ_test: Callable[[np.ndarray, np.ndarray, float], float] | None = None,
+           share: float | None = None) -> tuple[np.ndarray, int, bool]:
     """:func:`step_along`, and where the path ends short of ``length`` (a hand or foot
     carved away, a limb cut by a silhouette hole) the joint is put ``length`` from
-    ``origin`` towards the path's end: the bone goes on where the volume stops."""
+    ``origin`` towards the path's end: the bone goes on where the volume stops. Where
+    the path stops at ``origin`` itself (the whole distal bone is missing), the joint
+    continues the proximal bone's direction ``straight``: all the way where the volume
+    holds the straight continuation (``occ_test(origin, direction, length)``, its occupied
+    share), else :data:`MISSING_BONE_SHARE` of it."""
     p, k, ok = step_along(path, origin, length, start)
     if not ok:
         d = p - origin
         n = float(np.linalg.norm(d))
         if n > 0.25 * length:
             p = origin + d * (length / n)
+        elif straight is not None and np.any(straight):
+            share = MISSING_BONE_SHARE if share is None else share
+            if occ_test is not None and occ_test(origin, unit(straight), length) > 0.3:
+                share = 1.0  # the volume goes on straight: the skeleton missed it
+            p = origin + share * length * unit(straight)
     return p, k, ok
 
 
@@ -406,8 +486,22 @@ def _upper_arm(part: np.ndarray, neck: np.ndarray, L: dict[str, float]) -> np.nd
     return part[sel].mean(axis=0) if sel.any() else part.mean(axis=0)
 
 
+def _line_occupancy(occ: np.ndarray, origin: np.ndarray, voxel: float, a: np.ndarray,
+                    direction: np.ndarray, length: float) -> float:
+    """Occupied share of the hull along ``a + t * direction``, t in [0.4, 1.2] ``length``
+    (is the straight continuation of a bone in the volume?)."""
+    t = np.linspace(0.4, 1.2, 17) * length
+    ijk = np.rint((a[None] + t[:, None] * direction[None] - origin) / voxel).astype(np.int64)[:, ::-1]
+    inside = np.all((ijk >= 0) & (ijk < np.array(occ.shape)), axis=1)
+    if not inside.any():
+        return 0.0
+    z, y, x = ijk[inside].T
+    return float(occ[z, y, x].sum()) / len(t)
+
+
 def _arm_joints(arm: Limb, part: np.ndarray, sign: float, lat: np.ndarray, neck: np.ndarray,
-                L: dict[str, float]) -> dict:
+                L: dict[str, float],
+                line_occ: Callable[[np.ndarray, np.ndarray, float], float] | None = None) -> dict:
     """Shoulder, elbow and wrist of one arm; ``part`` is its path beyond the trunk.
 
     The shoulder lies level with the neck (API.md), ``neck_shoulder`` from it along the
@@ -422,8 +516,11 @@ def _arm_joints(arm: Limb, part: np.ndarray, sign: float, lat: np.ndarray, neck:
     k = _nearest(part, sh)
     path = np.concatenate([[sh], part[k + 1:]]) if k + 1 < len(part) else np.stack([sh, part[-1]])
     el, k, ok2 = step_along(path, sh, L["shoulder_elbow"])
-    fore = step_along(path, el, 0.5 * L["elbow_wrist"], k)[0]
-    wr, k, ok3 = _reach(path, el, L["elbow_wrist"], k)
+    # A joint found on segment k (points k, k + 1) steps on from point k + 1: point k lies
+    # behind it (a path jumping from the shoulder to a hand beside the hip has its
+    # shoulder end a full upper arm away from the elbow).
+    fore = step_along(path, el, 0.5 * L["elbow_wrist"], k + 1)[0]
+    wr, k, ok3 = _reach(path, el, L["elbow_wrist"], k + 1, el - sh, line_occ)
     return {"shoulder": sh, "elbow": el, "wrist": wr, "sign": sign, "fore": fore, "bent": ok3,
             "conf": (c, c * (1 if ok2 else .4), c * (1 if ok3 else .4)),
             "path": np.concatenate([[neck], path])}
