@@ -64,6 +64,13 @@ def run_round(executor: Any, frames: list[dict], params: dict, tag: str) -> tupl
     return time.perf_counter() - t0, outcomes
 
 
+def _result_of(outcome: dict) -> dict:
+    """The result dict of a successful outcome: the pool sends it as JSON text (result_json)."""
+    if "result_json" in outcome:
+        return json.loads(outcome["result_json"])
+    return outcome["result"]
+
+
 def measure(kind: str, workers: int, frames: list[dict], params: dict, job_fn: str,
             cores: int) -> dict[str, Any]:
     threads = max(1, cores // workers)
@@ -97,7 +104,7 @@ def measure(kind: str, workers: int, frames: list[dict], params: dict, job_fn: s
                 client.close()
                 cluster.close()
     failed = [o for o in outcomes if not o["ok"]]
-    job_ms = [o["result"].get("timings_ms", {}).get("total", 0.0) for o in outcomes if o["ok"]]
+    job_ms = [_result_of(o).get("timings_ms", {}).get("total", 0.0) for o in outcomes if o["ok"]]
     return {"executor": kind, "workers": workers, "threads_per_worker": threads,
             "frames": len(frames), "wall_s": round(wall, 3),
             "fps": round(len(frames) / wall, 3), "failed": len(failed),
