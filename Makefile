@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint openapi bench clean chromium
+.PHONY: install demo test test-tools lint openapi bench clean
 
 install: $(STAMP)
 
@@ -17,11 +17,12 @@ $(STAMP): pyproject.toml
 demo: install
 	$(BIN)/python -m service.demo
 
-# Debian's chromium for the /viewer screenshot test (a no-op when present; skips when not root).
-chromium:
-	bash scripts/ensure-chromium.sh
+# Debian's chromium and blender for the viewer and BVH tests (a no-op when present; those
+# tests skip when they cannot be installed).
+test-tools:
+	bash scripts/ensure-test-tools.sh
 
-test: install chromium
+test: install test-tools
 	$(BIN)/python -m pytest -q
 
 lint: install

@@ -1,6 +1,6 @@
 """Pictures: ``GET /v1/jobs/{id}/preview.png``, ``hullskel run --preview`` and the ``/viewer``
 page, the last rendered by headless Chromium (Debian's ``chromium``, installed by
-``scripts/ensure-chromium.sh``) whose screenshot is checked pixel by pixel."""
+``scripts/ensure-test-tools.sh``) whose screenshot is checked pixel by pixel."""
 
 from __future__ import annotations
 
@@ -106,7 +106,7 @@ def chromium() -> str | None:
 def screenshot(url: str, out: Path, size=(800, 600)) -> np.ndarray:
     exe = chromium()
     if exe is None:
-        pytest.skip("chromium is not installed (scripts/ensure-chromium.sh installs Debian's)")
+        pytest.skip("chromium is not installed (scripts/ensure-test-tools.sh installs Debian's)")
     assert url.startswith("http://127.0.0.1:")
     profile = out.parent / f"profile-{out.stem}"
     profile.mkdir()
