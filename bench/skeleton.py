@@ -24,25 +24,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
+from worker import synthetic as syn  # noqa: E402
 from worker.critical import critical_points  # noqa: E402
 from worker.field import fft_shape, repulsive_field  # noqa: E402
 from worker.streamlines import curve_skeleton, trace_skeleton  # noqa: E402
 
 EXTREMITIES = ("head", "left_wrist", "right_wrist", "left_ankle", "right_ankle")
-
-
-def human_hull(pose: str, n_cameras: int, noisy: bool, seed: int = 0):
-    """(body, hull) of a synthetic subject carved at resolution 128."""
-    from worker import synthetic as syn
-    from worker.carve import carve_hull
-
-    body = syn.posed_body(pose, rng=seed)
-    rig = syn.ring_rig(n_cameras, rng=seed)
-    sils = syn.render_silhouettes(body, rig)
-    if noisy:
-        rng = np.random.default_rng(seed + 1)
-        sils = {k: syn.ragged_boundary(v, 1.5, rng) for k, v in sils.items()}
-    return body, carve_hull(rig, sils, 128)
 
 
 def times_ms(fn, repeats: int) -> np.ndarray:
@@ -123,7 +110,7 @@ def teasar(occ: np.ndarray, voxel_size: float) -> tuple[int, int, float]:
 
 
 def run_case(name, pose, n_cameras, noisy, args) -> dict:
-    body, hull = human_hull(pose, n_cameras, noisy)
+    body, hull = syn.human_hull(pose, n_cameras, noisy)
     occ, origin, vs = hull.occupancy, hull.origin, hull.voxel_size
     curve_skeleton(occ, origin, vs)  # warm: numba cache, kernel spectra
     fld = repulsive_field(occ, method=args.method)

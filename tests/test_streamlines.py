@@ -176,19 +176,6 @@ HAVE_BODIES = all(
 EXTREMITIES = ("head", "left_wrist", "right_wrist", "left_ankle", "right_ankle")
 
 
-def human_case(pose: str, n_cameras: int, noisy: bool, seed: int = 0):
-    from worker import synthetic as syn
-    from worker.carve import carve_hull
-
-    body = syn.posed_body(pose, rng=seed)
-    rig = syn.ring_rig(n_cameras, rng=seed)
-    sils = syn.render_silhouettes(body, rig)
-    if noisy:
-        rng = np.random.default_rng(seed + 1)
-        sils = {k: syn.ragged_boundary(v, 1.5, rng) for k, v in sils.items()}
-    return body, carve_hull(rig, sils, 128)
-
-
 @pytest.mark.skipif(not HAVE_BODIES, reason="worker.synthetic / worker.carve not available")
 @pytest.mark.parametrize(
     "pose,n_cameras,noisy,max_ends",
@@ -203,7 +190,9 @@ def human_case(pose: str, n_cameras: int, noisy: bool, seed: int = 0):
     ],
 )
 def test_human_hull_skeleton(pose, n_cameras, noisy, max_ends):
-    body, hull = human_case(pose, n_cameras, noisy)
+    from worker.synthetic import human_hull
+
+    body, hull = human_hull(pose, n_cameras, noisy)
     s = curve_skeleton(hull.occupancy, hull.origin, hull.voxel_size)
     assert inside_share(s, hull.occupancy) == 1.0
     assert s.n_components() == 1

@@ -1360,6 +1360,21 @@ def truth_dict(body: Body, **meta: Any) -> dict[str, Any]:
     }
 
 
+def human_hull(pose: str = "stand", n_cameras: int = 7, noisy: bool = False, seed: int = 0,
+               resolution: int = 128):
+    """(body, carved Hull) of a subject seen by a ring rig; ``noisy`` raggs the silhouettes
+    (1.5 px).  The fixture the curve-skeleton tests and ``bench/skeleton.py`` share."""
+    from worker.carve import carve_hull
+
+    body = posed_body(pose, rng=seed)
+    rig = ring_rig(n_cameras, rng=seed)
+    sils = render_silhouettes(body, rig)
+    if noisy:
+        rng = np.random.default_rng(seed + 1)
+        sils = {k: ragged_boundary(v, 1.5, rng) for k, v in sils.items()}
+    return body, carve_hull(rig, sils, resolution)
+
+
 def make_capture(
     pose: str | Pose = "walk",
     n_cameras: int = 7,
