@@ -198,6 +198,7 @@ _PNG_TYPES = {0: (1, (1, 2, 4, 8, 16)), 2: (3, (8, 16)), 3: (3, (1, 2, 4, 8)),
               4: (2, (8, 16)), 6: (4, (8, 16))}
 MAX_DECODED_BYTES = 256 * 2**20  # one image as decoded (a 16384^2 8-bit grey mask)
 MAX_JOB_PIXELS = 256 * 2**20  # all of a job's silhouettes together (256 MB of masks)
+STAGED_MAX_BYTES = 64 * 2**20  # queued jobs' inputs kept in memory for the dispatcher
 
 
 def check_png(data: bytes, width: int, height: int, loc: list) -> str | None:
@@ -357,6 +358,10 @@ class JobManager:
         self.start_error: str | None = None
         # Results that could not be stored (disk full, read-only): retried, never dropped.
         self._unstored: dict[str, tuple[_Running, dict, float]] = {}
+        # Inputs of jobs submitted by this process, kept in memory once they are on disk so
+        # the dispatcher need not read them back (bounded; anything else is read from disk).
+        self._staged: dict[str, tuple[dict, dict, dict[str, bytes], bytes | None, str | None]] = {}
+        self._staged_bytes = 0
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -417,12 +422,30 @@ class JobManager:
             return
         self._dispatch(job_id)
 
+    def _stage(self, job_id: str, inputs: tuple) -> None:
+        size = sum(map(len, inputs[2].values())) + len(inputs[3] or b"")
+        with self._cond:
+            if self._staged_bytes + size > STAGED_MAX_BYTES:
+                return
+            self._staged[job_id] = inputs
+            self._staged_bytes += size
+
+    def _unstage(self, job_id: str) -> tuple | None:
+        with self._cond:
+            inputs = self._staged.pop(job_id, None)
+            if inputs is not None:
+                self._staged_bytes -= sum(map(len, inputs[2].values())) + len(inputs[3] or b"")
+        return inputs
+
     def _dispatch(self, job_id: str) -> None:
         try:
-            rig, params, pngs, volume = self.store.job_inputs(job_id)
-            job = self.store.get_job(job_id)
-            if job and job["source_job"] and volume is None:
-                volume = self.store.volume_path(job["source_job"]).read_bytes()
+            staged = self._unstage(job_id)
+            if staged is not None:  # already on disk (create_job wrote it before the 202)
+                rig, params, pngs, volume, source_job = staged
+            else:  # submitted before a restart, or too big to keep in memory
+                rig, params, pngs, volume, source_job = self.store.dispatch_inputs(job_id)
+            if source_job and volume is None:
+                volume = self.store.volume_path(source_job).read_bytes()
         except (OSError, IndexError) as exc:
             self._fail(job_id, 500, "Job inputs lost", f"{type(exc).__name__}: {exc}", "inputs-lost")
             return
@@ -597,6 +620,7 @@ class JobManager:
     def _ended(self, job_id: str, status: str) -> None:
         self.store.drop_inputs(job_id)
         self._wake(job_id)  # long-polls answer now; the bookkeeping below can follow
+        self._unstage(job_id)
         self.executor.forget(job_id)
         self.metrics.finished.labels(status).inc()
         log.info("job %s", status, extra={"job_id": job_id})
@@ -692,8 +716,8 @@ class JobManager:
 
         Rigs and carve jobs of other tenants do not exist here (same message as unknown ids).
         """
-        from worker.camera import MAX_CAMERAS, RigError, parse_rig
-        from worker.pipeline import InputError, parse_params
+        from worker.camera import MAX_CAMERAS, RigError
+        from worker.pipeline import InputError, parse_params, parse_rig_cached
 
         errors = list(sub.errors)
         if len(sub.pngs) > MAX_CAMERAS:
@@ -740,7 +764,7 @@ class JobManager:
                 errors.append({"loc": ["rig"], "msg": "a rig or rig_id is required"})
         else:
             try:
-                rig = parse_rig(rig_dict)
+                rig = parse_rig_cached(rig_dict)
             except RigError as exc:
                 errors.extend({"loc": ["rig", *e["loc"]], "msg": e["msg"]} for e in exc.errors)
         if not errors:  # NaN/inf where the validators do not look (extra fields)
@@ -827,6 +851,7 @@ class JobManager:
             self.metrics.rejected.labels("storage").inc()
             self.metrics.storage_errors.inc()
             raise
+        self._stage(job["id"], (rig, params, pngs, volume, source_job))
         self._queued += 1
         self.metrics.submitted.inc()
         log.info("job queued", extra={"job_id": job["id"], "kind": kind, "tenant": tenant})

@@ -387,14 +387,20 @@ class Store:
 
     def job_inputs(self, job_id: str) -> tuple[dict, dict, dict[str, bytes], bytes | None]:
         """(rig, params, pngs by camera name, volume npz bytes or None) of a job."""
-        rows = self._q("SELECT rig, params, inputs, has_volume_input FROM jobs WHERE id = ?",
-                       (job_id,))
+        return self.dispatch_inputs(job_id)[:4]  # type: ignore[return-value]
+
+    def dispatch_inputs(self, job_id: str
+                        ) -> tuple[dict, dict, dict[str, bytes], bytes | None, str | None]:
+        """:meth:`job_inputs` plus the job's ``source_job`` (one query)."""
+        rows = self._q("SELECT rig, params, inputs, has_volume_input, source_job FROM jobs "
+                       "WHERE id = ?", (job_id,))
         row = rows[0]
         folder = self.inputs_dir / job_id
         pngs = {name: (folder / f"{i}.png").read_bytes()
                 for i, name in enumerate(json.loads(row["inputs"]))}
         volume = (folder / "volume.npz").read_bytes() if row["has_volume_input"] else None
-        return json.loads(row["rig"]), json.loads(row["params"]), pngs, volume
+        return (json.loads(row["rig"]), json.loads(row["params"]), pngs, volume,
+                row["source_job"])
 
     def update_job(self, job_id: str, only_if_status: tuple[str, ...] = (), **fields: Any) -> bool:
         """Set ``fields`` on the job, only while its status is in ``only_if_status`` if given."""

@@ -8,8 +8,11 @@ timed (``timings_ms``) and reported through ``progress(stage, fraction)``.
 from __future__ import annotations
 
 import io
+import json
 import math
+import os
 import struct
+import threading
 import time
 import zlib
 from collections.abc import Callable
@@ -201,8 +204,69 @@ def decode_silhouettes(rig: Rig, pngs: dict[str, bytes]) -> dict[str, np.ndarray
     missing = [n for n in rig.names if n not in pngs]
     if missing:
         raise InputError(["silhouettes", missing[0]], f"no silhouette for camera {missing[0]!r}")
-    return {c.name: decode_silhouette(pngs[c.name], c.width, c.height, ["silhouettes", c.name])
-            for c in rig.cameras}
+    cams = rig.cameras
+    pool = _decode_pool() if len(cams) > 1 else None
+    if pool is None:
+        return {c.name: decode_silhouette(pngs[c.name], c.width, c.height, ["silhouettes", c.name])
+                for c in cams}
+    # cv2.imdecode releases the GIL: the cameras decode side by side (first error wins, in
+    # camera order, exactly as the sequential loop would raise it)
+    futures = [pool.submit(decode_silhouette, pngs[c.name], c.width, c.height,
+                           ["silhouettes", c.name]) for c in cams]
+    return {c.name: f.result() for c, f in zip(cams, futures, strict=True)}
+
+
+_DECODE_POOL: Any = None
+_DECODE_POOL_PID = 0
+_DECODE_LOCK = threading.Lock()
+
+
+def _decode_threads() -> int:
+    """The worker's thread cap (worker/pool.py sets NUMBA_NUM_THREADS per worker), at most 8."""
+    try:
+        cap = int(os.environ.get("NUMBA_NUM_THREADS") or os.cpu_count() or 1)
+    except ValueError:
+        cap = os.cpu_count() or 1
+    return max(1, min(8, cap))
+
+
+def _decode_pool() -> Any:
+    """One small thread pool per process (re-made after a fork), None when capped at 1 thread."""
+    global _DECODE_POOL, _DECODE_POOL_PID
+    if _DECODE_POOL is not None and _DECODE_POOL_PID == os.getpid():
+        return _DECODE_POOL
+    threads = _decode_threads()
+    if threads < 2:
+        return None
+    with _DECODE_LOCK:
+        if _DECODE_POOL is None or _DECODE_POOL_PID != os.getpid():
+            from concurrent.futures import ThreadPoolExecutor
+
+            _DECODE_POOL = ThreadPoolExecutor(threads, thread_name_prefix="hullskel-decode")
+            _DECODE_POOL_PID = os.getpid()
+    return _DECODE_POOL
+
+
+_RIG_CACHE: dict[str, Rig] = {}
+_RIG_CACHE_SIZE = 16
+
+
+def parse_rig_cached(data: Any) -> Rig:
+    """:func:`parse_rig`, remembered by the rig's JSON text (a rig sends the same one per frame).
+
+    ``Rig`` is frozen, so sharing one between jobs is safe; only valid rigs are remembered.
+    """
+    try:
+        key = json.dumps(data, sort_keys=True, allow_nan=True)
+    except (TypeError, ValueError):
+        return parse_rig(data)
+    rig = _RIG_CACHE.get(key)
+    if rig is None:
+        rig = parse_rig(data)
+        if len(_RIG_CACHE) >= _RIG_CACHE_SIZE:
+            _RIG_CACHE.pop(next(iter(_RIG_CACHE)))
+        _RIG_CACHE[key] = rig
+    return rig
 
 
 # --------------------------------------------------------------------------- volumes
@@ -356,7 +420,7 @@ def run_job(payload: dict[str, Any], progress: Progress | None = None) -> dict[s
     progress = progress or _noop
     clock = _Clock()
     try:
-        rig = parse_rig(payload.get("rig"))
+        rig = parse_rig_cached(payload.get("rig"))
     except RigError as exc:
         raise InputError(["rig", *exc.errors[0]["loc"]], exc.errors[0]["msg"]) from None
     p = parse_params(payload.get("params"))

@@ -202,12 +202,16 @@ async def submit_job(request: Request,
                            "send multipart/form-data or application/json",
                            slug="unsupported-media-type")
     sub.idempotency_key = idempotency_key
-    manager = manager_of(request)
-    job, replayed = await run_in_threadpool(manager.submit, sub, tenant)
+    manager, store = manager_of(request), store_of(request)
+
+    def queue() -> tuple[dict, bool, str]:  # one thread hop: queue the job, build its answer
+        job, replayed = manager.submit(sub, tenant)
+        return job, replayed, job_view_json(job, store)
+
+    job, replayed, view = await run_in_threadpool(queue)
     headers = {"Location": f"/v1/jobs/{job['id']}", "Retry-After": str(manager.retry_after())}
     if replayed:
         headers["Idempotent-Replayed"] = "true"
-    view = await run_in_threadpool(job_view_json, job, store_of(request))
     return _text_response(view, 202, headers)
 
 
