@@ -218,7 +218,7 @@ def decode_silhouettes(rig: Rig, pngs: dict[str, bytes]) -> dict[str, np.ndarray
 
 _DECODE_POOL: Any = None
 _DECODE_POOL_PID = 0
-_DECODE_LOCK = threading.Lock()
+_DECODE_LOCK = threading.Lock()  # guards the decode pool and the rig cache
 
 
 def _decode_threads() -> int:
@@ -263,9 +263,10 @@ def parse_rig_cached(data: Any) -> Rig:
     rig = _RIG_CACHE.get(key)
     if rig is None:
         rig = parse_rig(data)
-        if len(_RIG_CACHE) >= _RIG_CACHE_SIZE:
-            _RIG_CACHE.pop(next(iter(_RIG_CACHE)))
-        _RIG_CACHE[key] = rig
+        with _DECODE_LOCK:  # the service validates on several threads at once
+            while len(_RIG_CACHE) >= _RIG_CACHE_SIZE:
+                _RIG_CACHE.pop(next(iter(_RIG_CACHE)))
+            _RIG_CACHE[key] = rig
     return rig
 
 
