@@ -118,3 +118,24 @@ def test_volume_round_trip_and_rejects_garbage():
     bad = volume_to_npz(occ, np.array([1.0, 2.0, 3.0]), -1.0)
     with pytest.raises(InputError):
         volume_from_npz(bad)
+
+
+def test_parse_rig_cached_matches_parse_rig_and_never_caches_errors():
+    from worker.camera import RigError
+    from worker.pipeline import _RIG_CACHE, parse_rig_cached
+
+    a = parse_rig_cached(RIG)
+    assert parse_rig_cached(RIG) is a  # the same frame rig again: no re-validation
+    b = parse_rig(RIG)
+    for ca, cb in zip(a.cameras, b.cameras, strict=True):
+        np.testing.assert_array_equal(ca.R, cb.R)
+        np.testing.assert_array_equal(ca.K, cb.K)
+    bad = {"cameras": [dict(RIG["cameras"][0], K=[[0, 0, 0], [0, 0, 0], [0, 0, 1]])]}
+    n = len(_RIG_CACHE)
+    for _ in range(2):
+        with pytest.raises(RigError):
+            parse_rig_cached(bad)
+    assert len(_RIG_CACHE) == n
+    for i in range(40):  # bounded
+        parse_rig_cached({**RIG, "up": [0, 0, 1 + i]})
+    assert len(_RIG_CACHE) <= 16
