@@ -176,7 +176,10 @@ def rigid_skeleton(polylines: list[np.ndarray], hull: Any, up: np.ndarray,
         raise RigidError("linking", "no leg could be linked from the lowest skeleton points "
                                     "to the torso")
     if height_given is None:
-        height = _skeleton_height(seg, height_hull)
+        # stature = the volume's extent along up (upright subjects). Tried and dropped: the
+        # skeleton's spine plus shorter leg for bent subjects -- better on the bench's mocap
+        # frames, worse on held-out frames of the same clips (path lengths are too noisy).
+        height = height_hull
     lengths = segment_lengths(height, lengths_given)
     filled: list[tuple[np.ndarray, np.ndarray]] = []
     rigid = _joints(seg, occ, origin, voxel, up, height, lengths, hint, spacing, list(warnings),
@@ -217,16 +220,6 @@ def _along_up(occ: np.ndarray, origin: np.ndarray, voxel: float, up: np.ndarray)
     """World coordinate along ``up`` of every occupied voxel centre."""
     iz, iy, ix = np.nonzero(occ)
     return float(origin @ up) + voxel * (np.column_stack([ix, iy, iz]).astype(np.float64) @ up)
-
-
-def _skeleton_height(seg: Segmentation, height_hull: float) -> float:
-    """Stature estimate: the volume's extent along up (upright subjects).
-
-    Tried and dropped: the skeleton's spine plus shorter leg where the hull is clearly
-    shorter (a bent subject) -- better on the bench's mocap frames, worse on held-out
-    frames of the same clips; the skeleton's path lengths are too noisy.
-    """
-    return height_hull
 
 
 def _joints(seg: Segmentation, occ: np.ndarray, origin: np.ndarray, voxel: float,
