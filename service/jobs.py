@@ -30,6 +30,7 @@ from service.models import TERMINAL
 from service.previews import save_preview, want_preview
 from service.settings import Settings
 from service.store import IdempotencyConflict, StorageError, Store, StoreBusy, now_rfc3339
+from worker.pool import dumps_compact as dumps  # the encoding the workers use for results
 
 log = logging.getLogger("hullskel.jobs")
 
@@ -150,18 +151,6 @@ def nonfinite_errors(obj: Any, loc: list, limit: int = 20) -> list[dict]:
         elif isinstance(value, list):
             stack.extend((v, [*where, i]) for i, v in enumerate(value))
     return out
-
-
-def _json_default(obj: Any) -> Any:
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    if hasattr(obj, "item"):
-        return obj.item()
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
-
-
-def dumps(obj: Any) -> str:
-    return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":"))
 
 
 # --------------------------------------------------------------------------- submission

@@ -101,3 +101,17 @@ def test_console_script_help():
     r = subprocess.run([sys.executable, "-m", "service.cli", "--help"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and all(c in r.stdout for c in ("run", "serve", "submit"))
+
+
+def test_skeleton_job_from_a_carve_jobs_volume():
+    """kind=carve gives the volume; kind=skeleton on it gives the same curve skeleton."""
+    from worker.pipeline import run_job
+
+    sample = ROOT / "worker" / "data" / "sample"
+    rig = json.loads((sample / "rig.json").read_text())
+    pngs = {p.stem: p.read_bytes() for p in sample.glob("cam*.png")}
+    carve = run_job({"kind": "carve", "rig": rig, "silhouettes": pngs, "params": {"kind": "carve"}})
+    full = run_job({"rig": rig, "silhouettes": pngs, "params": {}})
+    skel = run_job({"rig": rig, "volume": carve["volume_npz"], "params": {"kind": "skeleton"}})
+    assert "joints" not in skel and skel["volume"] == {**carve["volume"], "removed_voxels": 0}
+    assert skel["curve_skeleton"] == full["curve_skeleton"]

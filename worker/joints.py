@@ -119,16 +119,9 @@ def foot_direction(occupancy: np.ndarray, origin: np.ndarray, voxel_size: float,
     if n <= 0:
         return np.zeros(3)
     axis = axis / n
-    lo = np.floor((ankle - radius - origin) / voxel_size).astype(int)
-    hi = np.ceil((ankle + radius - origin) / voxel_size).astype(int) + 1
-    shape = np.array(occupancy.shape[::-1])  # (nx, ny, nz)
-    lo = np.clip(lo, 0, shape)
-    hi = np.clip(hi, 0, shape)
-    sub = occupancy[lo[2]:hi[2], lo[1]:hi[1], lo[0]:hi[0]]
-    iz, iy, ix = np.nonzero(sub)
-    if len(ix) == 0:
+    pts = _voxels_near(occupancy, origin, voxel_size, ankle, radius)
+    if len(pts) == 0:
         return np.zeros(3)
-    pts = origin + voxel_size * np.column_stack([ix + lo[0], iy + lo[1], iz + lo[2]])
     rel = pts - ankle
     along = rel @ axis
     keep = (along > -0.25 * radius) & (np.linalg.norm(rel, axis=1) < radius)

@@ -404,14 +404,6 @@ def _finish(result: dict, clock: _Clock, warnings: list[str], progress: Progress
     return result
 
 
-@dataclass
-class _VolumeHull:
-    occupancy: np.ndarray
-    origin: np.ndarray
-    voxel_size: float
-    removed_voxels: int = 0
-
-
 def run_job(payload: dict[str, Any], progress: Progress | None = None) -> dict[str, Any]:
     """Picklable entry for pools: rig dict + PNG bytes (or a volume) -> Result dict.
 
@@ -429,7 +421,9 @@ def run_job(payload: dict[str, Any], progress: Progress | None = None) -> dict[s
         if payload.get("volume") is None:
             raise InputError(["volume"], "a skeleton job needs a volume (.npz) or a carve job id")
         occ, origin, voxel = volume_from_npz(payload["volume"])
-        hull = _VolumeHull(occ, origin, voxel)
+        from worker.carve import Hull
+
+        hull = Hull(occ, origin, voxel, removed_voxels=0)  # uploaded: nothing was cleaned
         clock.lap("decode")
         warnings: list[str] = []
         result: dict[str, Any] = {"volume": _volume_summary(hull)}

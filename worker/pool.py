@@ -180,6 +180,11 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 
+def dumps_compact(obj: Any) -> str:
+    """Compact JSON of a result (numpy values as lists/scalars); ValueError on NaN or inf."""
+    return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":"))
+
+
 BLOB_KEYS = ("volume_npz", "preview_png")  # bytes a result carries beside its JSON
 
 
@@ -196,7 +201,7 @@ def run_task_json(job_fn: str, job_id: str, payload: dict) -> dict:
     if outcome.get("ok") and isinstance(result, dict):
         rest = {k: v for k, v in result.items() if k not in BLOB_KEYS}
         try:
-            text = json.dumps(rest, default=_json_default, allow_nan=False, separators=(",", ":"))
+            text = dumps_compact(rest)
         except (TypeError, ValueError):
             return outcome
         del outcome["result"]
@@ -219,7 +224,21 @@ def describe_error(exc: BaseException) -> dict:
 # --------------------------------------------------------------------------- executors
 
 
-class ProcessExecutor:
+class _CancelFiles:
+    """Cooperative cancel on this machine: a marker file per job in ``cancel_dir`` that the
+    job's progress callback checks (workers share the data dir)."""
+
+    cancel_dir: Path
+
+    def cancel(self, job_id: str) -> None:
+        self.cancel_dir.mkdir(parents=True, exist_ok=True)
+        (self.cancel_dir / job_id).touch()
+
+    def forget(self, job_id: str) -> None:
+        (self.cancel_dir / job_id).unlink(missing_ok=True)
+
+
+class ProcessExecutor(_CancelFiles):
     """``workers`` spawn-started processes, each warmed up before :attr:`ready` is true.
 
     Thread counts (Numba, OpenMP/BLAS, OpenCV) are capped at ``cores // workers`` so the
@@ -341,16 +360,6 @@ class ProcessExecutor:
         if not self._closed:
             self._spawn()
 
-    def cancel(self, job_id: str) -> None:
-        self.cancel_dir.mkdir(parents=True, exist_ok=True)
-        (self.cancel_dir / job_id).touch()
-
-    def forget(self, job_id: str) -> None:
-        try:
-            (self.cancel_dir / job_id).unlink()
-        except FileNotFoundError:
-            pass
-
     def shutdown(self) -> None:
         self._closed = True
         self.ready = False
@@ -371,7 +380,7 @@ class ProcessExecutor:
                 pass
 
 
-class ThreadExecutor:
+class ThreadExecutor(_CancelFiles):
     """Jobs in threads of this process: for tests and tiny deployments (no isolation)."""
 
     kind = "thread"
@@ -407,15 +416,6 @@ class ThreadExecutor:
 
     def rebuild(self) -> None:
         self.restarts += 1
-
-    def cancel(self, job_id: str) -> None:
-        (self.cancel_dir / job_id).touch()
-
-    def forget(self, job_id: str) -> None:
-        try:
-            (self.cancel_dir / job_id).unlink()
-        except FileNotFoundError:
-            pass
 
     def shutdown(self) -> None:
         self.ready = False
