@@ -263,7 +263,9 @@ class Client(_Base):
         c = self._core
         for attempt in range(c.max_retries + 1):
             try:
-                response = self._http.request(method, url, **kw)
+                request = self._http.build_request(method, url, **kw)
+                request.read()  # one buffer: one write, not one per multipart piece
+                response = self._http.send(request)
             except httpx.TransportError as exc:
                 if attempt >= c.max_retries or not c.retryable(method, idempotent, None, exc):
                     raise c.connection_error(exc) from exc
@@ -297,11 +299,11 @@ class Client(_Base):
     def create_rig(self, rig: dict | str | Path) -> RigOut:
         if isinstance(rig, str | Path):
             rig = json.loads(Path(rig).read_text())
-        return RigOut.model_validate(
-            self._request("POST", "/v1/rigs", json=rig, idempotent=False).json())
+        r = self._request("POST", "/v1/rigs", json=rig, idempotent=False)
+        return RigOut.model_validate_json(r.content)
 
     def get_rig(self, rig_id: str) -> RigOut:
-        return RigOut.model_validate(self._request("GET", f"/v1/rigs/{rig_id}").json())
+        return RigOut.model_validate_json(self._request("GET", f"/v1/rigs/{rig_id}").content)
 
     def delete_rig(self, rig_id: str) -> None:
         self._request("DELETE", f"/v1/rigs/{rig_id}")
@@ -311,7 +313,8 @@ class Client(_Base):
         """Queue a frame: ``rig`` (dict/path) or ``rig_id``; ``silhouettes`` {camera: PNG
         bytes | path | 2-D array}; ``params``; ``kind``; ``volume``/``volume_job_id``."""
         req = self._core.submit_request(**kw)
-        return Job.model_validate(self._request(req.pop("method"), req.pop("url"), **req).json())
+        r = self._request(req.pop("method"), req.pop("url"), **req)
+        return Job.model_validate_json(r.content)
 
     def submit_capture(self, directory: str | Path, **kw: Any) -> Job:
         rig, pngs = read_capture(directory)
@@ -326,8 +329,8 @@ class Client(_Base):
     def get_job(self, job_id: str, wait: float | None = None) -> Job:
         params = {"wait": wait} if wait else None
         timeout = self._core.timeout + (wait or 0)
-        return Job.model_validate(
-            self._request("GET", f"/v1/jobs/{job_id}", params=params, timeout=timeout).json())
+        r = self._request("GET", f"/v1/jobs/{job_id}", params=params, timeout=timeout)
+        return Job.model_validate_json(r.content)
 
     def wait(self, job_id: str, timeout: float | None = None, poll: float = 30.0,
              raise_on_failure: bool = False) -> Job:
@@ -345,19 +348,19 @@ class Client(_Base):
                 raise WaitTimeout(job, timeout or 0)
 
     def result(self, job_id: str) -> Result:
-        return Result.model_validate(self._request("GET", f"/v1/jobs/{job_id}/result").json())
+        return Result.model_validate_json(self._request("GET", f"/v1/jobs/{job_id}/result").content)
 
     def volume(self, job_id: str) -> bytes:
         return self._request("GET", f"/v1/jobs/{job_id}/volume").content
 
     def cancel(self, job_id: str) -> Job:
-        return Job.model_validate(self._request("DELETE", f"/v1/jobs/{job_id}").json())
+        return Job.model_validate_json(self._request("DELETE", f"/v1/jobs/{job_id}").content)
 
     def list_jobs(self, status: str | None = None, limit: int = 20,
                   page_token: str | None = None) -> JobList:
         params = {k: v for k, v in {"status": status, "limit": limit,
                                     "page_token": page_token}.items() if v is not None}
-        return JobList.model_validate(self._request("GET", "/v1/jobs", params=params).json())
+        return JobList.model_validate_json(self._request("GET", "/v1/jobs", params=params).content)
 
     def run(self, timeout: float | None = None, **kw: Any) -> Result:
         """Submit, wait, return the result; ``JobFailed`` if it did not succeed."""
@@ -390,7 +393,9 @@ class AsyncClient(_Base):
         c = self._core
         for attempt in range(c.max_retries + 1):
             try:
-                response = await self._http.request(method, url, **kw)
+                request = self._http.build_request(method, url, **kw)
+                await request.aread()  # one buffer: one write, not one per multipart piece
+                response = await self._http.send(request)
             except httpx.TransportError as exc:
                 if attempt >= c.max_retries or not c.retryable(method, idempotent, None, exc):
                     raise c.connection_error(exc) from exc
@@ -423,10 +428,11 @@ class AsyncClient(_Base):
         if isinstance(rig, str | Path):
             rig = json.loads(Path(rig).read_text())
         r = await self._request("POST", "/v1/rigs", json=rig, idempotent=False)
-        return RigOut.model_validate(r.json())
+        return RigOut.model_validate_json(r.content)
 
     async def get_rig(self, rig_id: str) -> RigOut:
-        return RigOut.model_validate((await self._request("GET", f"/v1/rigs/{rig_id}")).json())
+        r = await self._request("GET", f"/v1/rigs/{rig_id}")
+        return RigOut.model_validate_json(r.content)
 
     async def delete_rig(self, rig_id: str) -> None:
         await self._request("DELETE", f"/v1/rigs/{rig_id}")
@@ -434,7 +440,7 @@ class AsyncClient(_Base):
     async def submit(self, **kw: Any) -> Job:
         req = self._core.submit_request(**kw)
         r = await self._request(req.pop("method"), req.pop("url"), **req)
-        return Job.model_validate(r.json())
+        return Job.model_validate_json(r.content)
 
     async def submit_capture(self, directory: str | Path, **kw: Any) -> Job:
         rig, pngs = read_capture(directory)
@@ -444,7 +450,7 @@ class AsyncClient(_Base):
         params = {"wait": wait} if wait else None
         r = await self._request("GET", f"/v1/jobs/{job_id}", params=params,
                                 timeout=self._core.timeout + (wait or 0))
-        return Job.model_validate(r.json())
+        return Job.model_validate_json(r.content)
 
     async def wait(self, job_id: str, timeout: float | None = None, poll: float = 30.0,
                    raise_on_failure: bool = False) -> Job:
@@ -461,19 +467,21 @@ class AsyncClient(_Base):
 
     async def result(self, job_id: str) -> Result:
         r = await self._request("GET", f"/v1/jobs/{job_id}/result")
-        return Result.model_validate(r.json())
+        return Result.model_validate_json(r.content)
 
     async def volume(self, job_id: str) -> bytes:
         return (await self._request("GET", f"/v1/jobs/{job_id}/volume")).content
 
     async def cancel(self, job_id: str) -> Job:
-        return Job.model_validate((await self._request("DELETE", f"/v1/jobs/{job_id}")).json())
+        r = await self._request("DELETE", f"/v1/jobs/{job_id}")
+        return Job.model_validate_json(r.content)
 
     async def list_jobs(self, status: str | None = None, limit: int = 20,
                         page_token: str | None = None) -> JobList:
         params = {k: v for k, v in {"status": status, "limit": limit,
                                     "page_token": page_token}.items() if v is not None}
-        return JobList.model_validate((await self._request("GET", "/v1/jobs", params=params)).json())
+        r = await self._request("GET", "/v1/jobs", params=params)
+        return JobList.model_validate_json(r.content)
 
     async def run(self, timeout: float | None = None, **kw: Any) -> Result:
         job = await self.wait((await self.submit(**kw)).id, timeout=timeout, raise_on_failure=True)

@@ -576,6 +576,9 @@ class JobManager:
             done = self.store.finish_job(job_id, "succeeded", result=text, volume=volume,
                                          stage="done", progress=1.0, **extra)
             status = "succeeded"
+            if done:
+                self._ended(job_id, status, text)
+                return
         elif job["cancel_requested"] or outcome["error"]["kind"] == "cancelled":
             done = self.store.finish_job(job_id, "cancelled", **extra)
             status = "cancelled"
@@ -606,9 +609,9 @@ class JobManager:
         if self.store.finish_job(job_id, "failed", error=problem):
             self._ended(job_id, "failed")
 
-    def _ended(self, job_id: str, status: str) -> None:
+    def _ended(self, job_id: str, status: str, result_text: str | None = None) -> None:
+        self._wake(job_id, result_text)  # long-polls answer now; the bookkeeping can follow
         self.store.drop_inputs(job_id)
-        self._wake(job_id)  # long-polls answer now; the bookkeeping below can follow
         self._unstage(job_id)
         self.executor.forget(job_id)
         self.metrics.finished.labels(status).inc()
@@ -676,13 +679,25 @@ class JobManager:
         code = check(worker) if check else None
         return code is not None and code != -signal.SIGTERM
 
-    def _wake(self, job_id: str) -> None:
+    def _wake(self, job_id: str, result_text: str | None = None) -> None:
+        """Wake the long-polls of a job that ended, handing them its final row (and result
+        text) so they answer on the event loop without another thread hop and read."""
         if self._loop is None:
             return
+        final = None
+        if job_id in self._waiters:  # a dict read from this thread: at worst a needless read
+            try:
+                job = self.store.get_job(job_id)
+            except (StorageError, StoreBusy):
+                job = None  # the waiters read it themselves
+            succeeded = job is not None and job["status"] == "succeeded"
+            if job is not None and job["status"] in TERMINAL and (result_text or not succeeded):
+                final = (job, result_text if succeeded else None)
 
         def wake() -> None:
             ev = self._waiters.pop(job_id, None)
             if ev is not None:
+                ev.final = final  # type: ignore[attr-defined]
                 ev.set()
 
         try:
@@ -880,11 +895,13 @@ class JobManager:
         return self.store.get_job(job_id), True  # type: ignore[return-value]
 
     async def wait(self, job_id: str, timeout: float, tenant: str | None = None,
-                   fetch: Any = None) -> Any:
+                   fetch: Any = None, present: Any = None) -> Any:
         """The job once it is terminal, or after ``timeout`` seconds, whichever first.
 
         ``fetch(job_id, tenant)`` reads it (default ``store.get_job``); one that returns
         ``(job, extra)`` lets a route read the job and build its answer in one thread hop.
+        ``present(job, result_text)``, when given, builds that answer from the final row the
+        finishing thread hands over (see :meth:`_wake`), on the loop, with no read at all.
         """
         from starlette.concurrency import run_in_threadpool
 
@@ -906,6 +923,9 @@ class JobManager:
             await asyncio.wait_for(ev.wait(), timeout)
         except TimeoutError:
             pass
+        final = getattr(ev, "final", None) if ev.is_set() else None
+        if final is not None and present is not None and tenant in (None, final[0]["tenant"]):
+            return present(*final)
         return await run_in_threadpool(fetch, job_id, tenant)
 
 

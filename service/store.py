@@ -3,12 +3,15 @@
 Layout under the data dir::
 
     hullskel.sqlite3        rigs, jobs, results
-    inputs/<job_id>/        uploaded silhouettes (0.png, 1.png, ... in the job's ``inputs``
-                            order) and volume.npz, kept until the job ends
+    inputs/<job_id>.bin     uploaded silhouettes back to back (the job's ``inputs`` column
+                            lists [camera, bytes] in file order), then the volume .npz if
+                            any; kept until the job ends (one file: one write, one unlink)
     volumes/<job_id>.npz    carve jobs' volumes (GET /v1/jobs/{id}/volume)
 
 Inputs are written (and renamed into place) before the job's row commits, so a job that
-exists always has its inputs; a crash in between leaves only an orphan folder, swept at start.
+exists always has its inputs; a crash in between leaves only an orphan file, swept at start.
+Data dirs written before this layout (``inputs/<job_id>/0.png ...``, ``inputs`` = names)
+are still read, and swept the same way.
 
 Rigs and jobs carry the ``tenant`` (API key) that made them; every read the API does passes
 its tenant and sees only that tenant's rows (``tenant=None``: auth off, every row).  A busy
@@ -83,7 +86,7 @@ _SQLITE_STORAGE = {8: "read-only", 10: "I/O error", 13: "full", 14: "cannot open
 ACTIVE = ("queued", "running")
 _JOB_COLUMNS = ("id", "kind", "status", "stage", "progress", "created_at", "started_at",
                 "finished_at", "error", "worker", "attempts", "cancel_requested", "seq",
-                "source_job", "has_volume")
+                "source_job", "has_volume", "tenant")  # tenant: never shown, checked on hand-off
 
 
 def now_rfc3339(ts: float | None = None) -> str:
@@ -301,17 +304,15 @@ class Store:
             if existing is not None:
                 raise IdempotencyConflict(existing)
         job_id = new_id("job")
-        names = list(pngs)
-        tmp = self.inputs_dir / f".tmp-{job_id}"
+        index = [[name, len(data)] for name, data in pngs.items()]
+        tmp = self.inputs_dir / f".tmp-{job_id}.bin"
         try:
-            tmp.mkdir(parents=True)
-            for i, name in enumerate(names):
-                (tmp / f"{i}.png").write_bytes(pngs[name])
-            if volume is not None:
-                (tmp / "volume.npz").write_bytes(volume)
-            os.replace(tmp, self.inputs_dir / job_id)
+            with open(tmp, "wb") as f:
+                f.write(b"".join([*pngs.values(), volume or b""]))
+            os.replace(tmp, self._inputs_file(job_id))
         except OSError as exc:
-            shutil.rmtree(tmp, ignore_errors=True)
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
             reason = f"cannot write the job's inputs: {_storage_reason(exc)}"
             self.mark_storage_error(reason)
             raise StorageError(reason) from None
@@ -321,7 +322,7 @@ class Store:
                 "inputs, has_volume_input, source_job, idempotency_key, request_hash, tenant) "
                 "VALUES (?, ?, 'queued', 'queued', 0, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (job_id, kind, now_rfc3339(), json.dumps(rig), json.dumps(params),
-                 json.dumps(names), int(volume is not None), source_job, idempotency_key,
+                 json.dumps(index), int(volume is not None), source_job, idempotency_key,
                  request_hash, tenant))
         except sqlite3.IntegrityError:
             self.drop_inputs(job_id)
@@ -395,10 +396,20 @@ class Store:
         rows = self._q("SELECT rig, params, inputs, has_volume_input, source_job FROM jobs "
                        "WHERE id = ?", (job_id,))
         row = rows[0]
-        folder = self.inputs_dir / job_id
-        pngs = {name: (folder / f"{i}.png").read_bytes()
-                for i, name in enumerate(json.loads(row["inputs"]))}
-        volume = (folder / "volume.npz").read_bytes() if row["has_volume_input"] else None
+        index = json.loads(row["inputs"])
+        if index and isinstance(index[0], str):  # the older layout: a folder of files
+            folder = self.inputs_dir / job_id
+            pngs = {name: (folder / f"{i}.png").read_bytes() for i, name in enumerate(index)}
+            volume = (folder / "volume.npz").read_bytes() if row["has_volume_input"] else None
+        else:
+            blob = self._inputs_file(job_id).read_bytes()
+            pngs, at = {}, 0
+            for name, size in index:
+                pngs[name] = blob[at:at + size]
+                at += size
+            if len(pngs) != len(index) or at > len(blob):
+                raise OSError(f"inputs of {job_id} are truncated")
+            volume = blob[at:] if row["has_volume_input"] else None
         return (json.loads(row["rig"]), json.loads(row["params"]), pngs, volume,
                 row["source_job"])
 
@@ -459,8 +470,17 @@ class Store:
     def volume_path(self, job_id: str) -> Path:
         return self.volumes_dir / f"{job_id}.npz"
 
+    def _inputs_file(self, job_id: str) -> Path:
+        return self.inputs_dir / f"{job_id}.bin"
+
     def drop_inputs(self, job_id: str) -> None:
-        shutil.rmtree(self.inputs_dir / job_id, ignore_errors=True)
+        try:
+            self._inputs_file(job_id).unlink(missing_ok=True)
+        except OSError:
+            pass  # swept at the next start
+        old = self.inputs_dir / job_id
+        if old.is_dir():  # the older layout
+            shutil.rmtree(old, ignore_errors=True)
 
     def next_queued(self, exclude: set[str], limit: int = 64) -> str | None:
         for row in self._q("SELECT id FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT ?",
@@ -489,9 +509,14 @@ class Store:
         except OSError as exc:  # readiness will say why; the jobs' own reads will fail clearly
             log.error("cannot sweep %s: %s", self.inputs_dir, _storage_reason(exc))
             folders = []
-        for folder in folders:
-            if folder.name not in active:
-                shutil.rmtree(folder, ignore_errors=True)
+        for entry in folders:
+            job_id = entry.name.removesuffix(".bin")
+            if job_id in active:
+                continue
+            if entry.is_dir():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)  # also .tmp-* left by a crash mid-write
         return requeued, cancelled
 
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from worker.camera import Rig, RigError, parse_rig
 from worker.joint_set import BONES, JOINT_NAMES
+from worker.png import decode_mask
 
 SEGMENT_LENGTH_NAMES = (
     "torso_neck", "neck_head", "torso_hip", "hip_knee", "knee_ankle",
@@ -187,6 +188,9 @@ def decode_silhouette(data: bytes, width: int, height: int, loc: list) -> np.nda
         raise InputError(loc, str(exc)) from None
     if (w, h) != (width, height):
         raise InputError(loc, f"image is {w}x{h}, camera expects {width}x{height}")
+    mask = decode_mask(data, width, height)  # 8/1-bit grey: the fast path (worker/png.py)
+    if mask is not None:
+        return mask
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None or img.shape[:2] != (height, width):
         raise InputError(loc, "PNG could not be decoded (truncated or corrupt)")
@@ -450,7 +454,9 @@ def run_job(payload: dict[str, Any], progress: Progress | None = None) -> dict[s
 
 def warm_up() -> None:
     """Compile every Numba kernel once (a worker calls this before it reports ready)."""
+    from worker import png
     from worker.synthetic import sample_capture
 
+    png.warm_up()
     rig, sils, _ = sample_capture()
     run_frame(rig, sils, {"resolution": 32})

@@ -28,11 +28,13 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import orjson
 
 log = logging.getLogger("hullskel.pool")
 
@@ -74,7 +76,7 @@ def resolve(path: str) -> Callable[..., Any]:
 
 # --------------------------------------------------------------------------- in the worker
 
-_events: Any = None  # multiprocessing queue installed by the pool initializer
+_events: Any = None  # the progress sink of a pool worker (its pipe to the service)
 _cancel_dir: Path | None = None
 
 
@@ -86,10 +88,27 @@ def _watch_parent(parent_pid: int) -> None:
             os._exit(0)
 
 
-def _init_process(events: Any, cancel_dir: str, job_fn: str, warm: bool, threads: int,
-                  barrier: Any, parent_pid: int) -> None:
+class _PipeSink:
+    """Progress events into the worker's pipe, ahead of the outcome, in order.
+
+    ``Connection.send`` writes synchronously: a ``started`` event is in the pipe before the
+    job runs, so even a worker that crashes at once has said which job it held.
+    """
+
+    def __init__(self, conn: Any):
+        self.conn = conn
+        self.lock = threading.Lock()
+
+    def put(self, event: ProgressEvent) -> None:
+        with self.lock:
+            self.conn.send(("progress", event))
+
+
+def _worker_main(conn: Any, cancel_dir: str, job_fn: str, warm: bool, threads: int,
+                 parent_pid: int) -> None:
+    """A pool worker: warm up, say ready, then run jobs from the pipe one at a time."""
     global _events, _cancel_dir
-    _events = events
+    sink = _events = _PipeSink(conn)
     _cancel_dir = Path(cancel_dir)
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
     try:
@@ -100,11 +119,19 @@ def _init_process(events: Any, cancel_dir: str, job_fn: str, warm: bool, threads
         pass
     if warm:
         warm_up(job_fn)
-    if barrier is not None:
+    with sink.lock:
+        conn.send(("ready", worker_name()))
+    while True:
         try:
-            barrier.wait(timeout=600)
-        except Exception:  # noqa: BLE001 - a broken barrier only delays readiness
-            pass
+            message = conn.recv()
+        except (EOFError, OSError, KeyboardInterrupt):  # the service is gone or stopping
+            return
+        if message is None:
+            return
+        job_id, payload = message
+        outcome = run_task_json(job_fn, job_id, payload)
+        with sink.lock:
+            conn.send(("done", job_id, outcome))
 
 
 def warm_up(job_fn: str) -> None:
@@ -118,10 +145,6 @@ def warm_up(job_fn: str) -> None:
     except Exception as exc:  # noqa: BLE001 - a failed warm-up must not kill the worker
         log.warning("warm-up of %s failed: %s: %s", job_fn, type(exc).__name__, exc)
     log.info("worker %s warmed up in %.1f s", worker_name(), time.perf_counter() - t0)
-
-
-def _ping() -> str:
-    return worker_name()
 
 
 def _emit(job_id: str, stage: str, fraction: float, sink: Any) -> None:
@@ -181,7 +204,19 @@ def _json_default(obj: Any) -> Any:
 
 
 def dumps_compact(obj: Any) -> str:
-    """Compact JSON of a result (numpy values as lists/scalars); ValueError on NaN or inf."""
+    """Compact JSON of a result (numpy values as lists/scalars); ValueError on NaN or inf.
+
+    orjson encodes a 34 kB result in about 0.05 ms against about 1 ms for the json module,
+    which was a tenth of the service's per-frame overhead.  orjson writes NaN and inf as
+    ``null`` instead of refusing them, so any text holding ``null`` is encoded again by the
+    json module, which refuses them (results rarely hold a null; views are small).
+    """
+    try:
+        text = orjson.dumps(obj, default=_json_default, option=orjson.OPT_SERIALIZE_NUMPY)
+    except TypeError:  # what orjson does not take (ints past 64 bits, odd keys): json decides
+        text = b"null"
+    if b"null" not in text:
+        return text.decode()
     return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":"))
 
 
@@ -238,14 +273,34 @@ class _CancelFiles:
         (self.cancel_dir / job_id).unlink(missing_ok=True)
 
 
+@dataclass
+class _Slot:
+    """The service's side of one worker process: its pipe and the job it holds."""
+
+    proc: Any
+    conn: Any
+    name: str = ""
+    job: tuple[str, Future] | None = None
+
+
 class ProcessExecutor(_CancelFiles):
     """``workers`` spawn-started processes, each warmed up before :attr:`ready` is true.
+
+    Each worker has its own duplex pipe: the dispatching thread writes a job straight into
+    an idle worker's pipe, and one reader thread takes progress events and outcomes from all
+    of them.  (``ProcessPoolExecutor`` passes every job through a manager thread and a feeder
+    thread, and each outcome back through the manager: about 2 ms a job of hand-offs on a
+    small machine, a sixth of the service's overhead.)  Semantics follow the standard pool:
+    a worker that dies breaks the pool, every job in flight fails with ``BrokenProcessPool``
+    and the other workers are stopped with SIGTERM, so the one that died by itself is the one
+    blamed (:meth:`exit_code`); :meth:`rebuild` starts a fresh set.
 
     Thread counts (Numba, OpenMP/BLAS, OpenCV) are capped at ``cores // workers`` so the
     workers do not oversubscribe the machine; Numba's cache lives in ``data_dir/numba``.
     """
 
     kind = "process"
+    START_TIMEOUT_S = 900.0  # a first warm-up compiles every Numba kernel
 
     def __init__(self, workers: int, data_dir: Path, job_fn: str, warm: bool = True):
         self.capacity = max(1, int(workers))
@@ -255,12 +310,13 @@ class ProcessExecutor(_CancelFiles):
         self.cancel_dir = self.data_dir / "cancel"
         self.ready = False
         self.restarts = 0
-        self._pool: ProcessPoolExecutor | None = None
-        self._events: Any = None
-        self._drain: threading.Thread | None = None
         self._on_progress: OnProgress | None = None
         self._lock = threading.Lock()
         self._closed = False
+        self._broken = False
+        self._slots: list[_Slot] = []
+        self._pending: list[tuple[str, dict, Future]] = []  # beyond capacity (direct users)
+        self._reader: threading.Thread | None = None
         self._procs: dict[int, Any] = {}
 
     # ---- lifecycle
@@ -272,62 +328,166 @@ class ProcessExecutor(_CancelFiles):
         return threads
 
     def start(self, on_progress: OnProgress) -> None:
-        import multiprocessing as mp
-
         self._on_progress = on_progress
         self.cancel_dir.mkdir(parents=True, exist_ok=True)
-        ctx = mp.get_context("spawn")
-        # SimpleQueue writes synchronously: a 'started' event is in the pipe before the job
-        # runs, so even a worker that crashes at once has said which job it held.
-        self._events = ctx.SimpleQueue()
-        self._drain = threading.Thread(target=self._drain_events, name="hullskel-progress",
-                                       daemon=True)
-        self._drain.start()
-        self._spawn(ctx)
+        self._spawn()
 
-    def _spawn(self, ctx: Any = None) -> None:
+    def _spawn(self) -> None:
         import multiprocessing as mp
+        from multiprocessing.connection import wait
 
-        ctx = ctx or mp.get_context("spawn")
+        ctx = mp.get_context("spawn")
         threads = self._configure_env()
-        barrier = ctx.Barrier(self.capacity)
-        pool = ProcessPoolExecutor(
-            max_workers=self.capacity, mp_context=ctx, initializer=_init_process,
-            initargs=(self._events, str(self.cancel_dir), self.job_fn, self.warm, threads,
-                      barrier, os.getpid()),
-        )
         t0 = time.perf_counter()
-        # One ping per worker: the barrier in the initializer makes each land on its own process.
-        pings = [pool.submit(_ping) for _ in range(self.capacity)]
-        names = [f.result(timeout=900) for f in pings]
+        slots = []
+        for _ in range(self.capacity):
+            parent, child = ctx.Pipe(duplex=True)
+            proc = ctx.Process(target=_worker_main, daemon=True, name="hullskel-worker",
+                               args=(child, str(self.cancel_dir), self.job_fn, self.warm,
+                                     threads, os.getpid()))
+            proc.start()
+            child.close()
+            slots.append(_Slot(proc, parent))
+        waiting = {s.conn: s for s in slots}
+        deadline = time.monotonic() + self.START_TIMEOUT_S
+        try:
+            while waiting:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"workers not warmed up after {self.START_TIMEOUT_S:.0f} s")
+                sentinels = {s.proc.sentinel: s for s in waiting.values()}
+                for ready in wait([*waiting, *sentinels], timeout=min(left, 5.0)):
+                    slot = waiting.get(ready) or sentinels[ready]
+                    if slot.conn not in waiting:  # its pipe and its sentinel both fired
+                        continue
+                    try:
+                        kind, name = slot.conn.recv()
+                    except (EOFError, OSError):
+                        raise BrokenProcessPool(
+                            f"a worker exited with code {slot.proc.exitcode} while warming up"
+                        ) from None
+                    slot.name = name
+                    waiting.pop(slot.conn, None)
+        except BaseException:
+            self._stop_slots(slots)
+            raise
         with self._lock:
-            self._pool = pool
-            # Our own handles: the pool forgets its processes once it breaks.
-            self._procs = dict(getattr(pool, "_processes", None) or {})
+            self._slots = slots
+            # Our own handles by pid, for blame after the pool broke (exit_code).
+            self._procs = {s.proc.pid: s.proc for s in slots}
+            self._broken = False
             self.ready = True
-        log.info("process pool ready: %d workers %s in %.1f s", self.capacity, sorted(names),
-                 time.perf_counter() - t0)
+        self._reader = threading.Thread(target=self._read, args=(slots,),
+                                        name="hullskel-pool-reader", daemon=True)
+        self._reader.start()
+        log.info("process pool ready: %d workers %s in %.1f s", self.capacity,
+                 sorted(s.name for s in slots), time.perf_counter() - t0)
 
-    def _drain_events(self) -> None:
+    # ---- the reader thread: progress, outcomes, deaths
+    def _read(self, slots: list[_Slot]) -> None:
+        from multiprocessing.connection import wait
+
+        by_conn = {s.conn: s for s in slots}
+        by_sentinel = {s.proc.sentinel: s for s in slots}
         while not self._closed:
+            with self._lock:
+                if self._slots is not slots:
+                    return  # this generation was replaced
             try:
-                event = self._events.get()
-            except (EOFError, OSError, ValueError):
+                ready = wait([*by_conn, *by_sentinel], timeout=1.0)
+            except OSError:  # handles closed under us by shutdown/rebuild
                 return
-            if event is None:
+            dead = None
+            for obj in ready:
+                slot = by_conn.get(obj)
+                if slot is None:  # a sentinel: the process ended
+                    dead = by_sentinel[obj]
+                    continue
+                if not self._take(slot):
+                    dead = slot
+            if dead is not None:
+                self._take_all(dead)  # what it said before it died (its 'started' event)
+                self._break(dead)
                 return
+
+    def _take(self, slot: _Slot) -> bool:
+        """Handle one message of ``slot``; False when its pipe is closed (the worker died)."""
+        try:
+            message = slot.conn.recv()
+        except (EOFError, OSError):
+            return False
+        if message[0] == "progress":
             if self._on_progress is not None:
                 try:
-                    self._on_progress(event)
+                    self._on_progress(message[1])
                 except Exception:  # noqa: BLE001
                     log.exception("progress handler failed")
+        elif message[0] == "done":
+            with self._lock:
+                held, slot.job = slot.job, None
+                nxt = self._pending.pop(0) if self._pending else None
+                if nxt is not None:
+                    slot.job = (nxt[0], nxt[2])
+            if nxt is not None:
+                self._send(slot, nxt[0], nxt[1], nxt[2])
+            if held is not None and held[0] == message[1]:
+                held[1].set_result(message[2])  # done callbacks run here, as in the stdlib pool
+        return True
 
-    def submit(self, job_id: str, payload: dict) -> Future:
+    def _take_all(self, slot: _Slot) -> None:
+        try:
+            while slot.conn.poll() and self._take(slot):
+                pass
+        except (EOFError, OSError):
+            pass
+
+    def _break(self, dead: _Slot) -> None:
+        """A worker died: stop the others, fail every job in flight (the pool is broken)."""
         with self._lock:
-            pool = self._pool
-        if pool is None:
-            raise BrokenProcessPool("the pool is not running")
-        return pool.submit(run_task_json, self.job_fn, job_id, payload)
+            self._broken = True
+            slots = list(self._slots)
+            futures = [s.job[1] for s in slots if s.job is not None]
+            futures += [f for _, _, f in self._pending]
+            for s in slots:
+                s.job = None
+            self._pending = []
+        for s in slots:
+            if s is not dead and s.proc.is_alive():
+                s.proc.terminate()
+        for s in slots:
+            s.proc.join(timeout=5)
+        why = BrokenProcessPool(f"worker {dead.name} exited with code {dead.proc.exitcode} "
+                                "while the pool was running; the pool is broken")
+        for f in futures:
+            if not f.done():
+                f.set_exception(why)
+
+    # ---- jobs
+    def submit(self, job_id: str, payload: dict) -> Future:
+        future: Future = Future()
+        future.set_running_or_notify_cancel()
+        with self._lock:
+            if self._broken or not self._slots or self._closed:
+                raise BrokenProcessPool("the pool is not running")
+            slot = next((s for s in self._slots if s.job is None), None)
+            if slot is None:
+                self._pending.append((job_id, payload, future))
+                return future
+            slot.job = (job_id, future)
+        self._send(slot, job_id, payload, future)
+        return future
+
+    def _send(self, slot: _Slot, job_id: str, payload: dict, future: Future) -> None:
+        try:
+            slot.conn.send((job_id, payload))  # pickled here, straight into the worker's pipe
+        except (OSError, ValueError):
+            pass  # the worker died: the reader sees its end and fails this job with the pool
+        except Exception as exc:  # noqa: BLE001 - unpicklable payload: this job only
+            with self._lock:
+                if slot.job is not None and slot.job[0] == job_id:
+                    slot.job = None
+            if not future.done():
+                future.set_exception(exc)
 
     def is_worker_death(self, exc: BaseException) -> bool:
         return isinstance(exc, BrokenProcessPool)
@@ -352,32 +512,37 @@ class ProcessExecutor(_CancelFiles):
     def rebuild(self) -> None:
         """Replace a broken pool with a fresh, warmed one (blocking)."""
         with self._lock:
-            old, self._pool = self._pool, None
+            old, self._slots = self._slots, []
             self.ready = False
-        if old is not None:
-            old.shutdown(wait=False, cancel_futures=True)
+        self._stop_slots(old)
         self.restarts += 1
         if not self._closed:
             self._spawn()
+
+    @staticmethod
+    def _stop_slots(slots: list[_Slot]) -> None:
+        for s in slots:
+            if s.proc.is_alive():
+                s.proc.terminate()  # running jobs would otherwise finish first
+        for s in slots:
+            s.proc.join(timeout=5)
+            if s.proc.is_alive():
+                s.proc.kill()
+                s.proc.join(timeout=5)
+            s.conn.close()
 
     def shutdown(self) -> None:
         self._closed = True
         self.ready = False
         with self._lock:
-            pool, self._pool = self._pool, None
-        if pool is not None:
-            procs = list(self._procs.values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for p in procs:  # running jobs would otherwise finish first
-                if p.is_alive():
-                    p.terminate()
-            for p in procs:
-                p.join(timeout=5)
-        if self._events is not None:
-            try:
-                self._events.put(None)  # ends the drain thread
-            except Exception:  # noqa: BLE001
-                pass
+            slots, self._slots = self._slots, []
+            futures = [s.job[1] for s in slots if s.job is not None]
+            futures += [f for _, _, f in self._pending]
+            self._pending = []
+        self._stop_slots(slots)
+        for f in futures:
+            if not f.done():
+                f.set_exception(BrokenProcessPool("the pool was shut down"))
 
 
 class ThreadExecutor(_CancelFiles):

@@ -59,11 +59,13 @@ def job_view(job: dict[str, Any], store: Any) -> dict[str, Any]:
     }
 
 
-def job_view_json(job: dict[str, Any], store: Any) -> str:
-    """:func:`job_view` as JSON text, the stored result spliced in as is (never re-parsed)."""
+def job_view_json(job: dict[str, Any], store: Any, text: str | None = None) -> str:
+    """:func:`job_view` as JSON text, the stored result spliced in as is (never re-parsed);
+    ``text``: that result when the caller holds it already (no read)."""
     view = job_view({**job, "status": "queued"}, store)  # every field but the result
     view["status"] = job["status"]
-    text = store.result_text(job["id"]) if job["status"] == "succeeded" else None
+    if text is None and job["status"] == "succeeded":
+        text = store.result_text(job["id"])
     if not text:
         return dumps(view)
     keys = list(view)
@@ -273,8 +275,11 @@ async def get_job(request: Request, job_id: str,
     if tenant is None:  # as _get does
         tenant = getattr(request.state, "tenant", None)
     if wait:  # one thread hop per read: the job and its answer together
+        def present(job: dict, text: str | None) -> tuple[dict, str]:
+            return job, job_view_json(job, store, text)
+
         job, view = await manager.wait(job_id, min(wait, request.app.state.settings.max_wait_s),
-                                       tenant, fetch=fetch)
+                                       tenant, fetch=fetch, present=present)
     else:
         job, view = await run_in_threadpool(fetch, job_id, tenant)
     if job is None:
