@@ -13,7 +13,8 @@ it), ``worker_extra`` (started to stored, minus the pipeline) and ``deliver`` (s
 the client holds the long-poll answer).  A ``noop`` run (``worker.pool:noop_job``: no
 decoding, no numerics) measures the same path with a pipeline that costs nothing.
 Throughput submits ``--frames`` frames at once through the async SDK and times until the
-last one is done.
+last one is done.  ``--bilevel`` re-encodes the capture's masks as 1-bit PNGs (what the SDK
+sends for arrays) to show what that saves in decoding.
 """
 
 from __future__ import annotations
@@ -97,14 +98,24 @@ def main() -> int:
     p.add_argument("--frames", type=int, default=20, help="frames per throughput run")
     p.add_argument("--repeats", type=int, default=20, help="frames per overhead run")
     p.add_argument("--workers", default="1,2")
+    p.add_argument("--bilevel", action="store_true", help="send the masks as 1-bit PNGs")
     p.add_argument("--out", default=str(ROOT / "out" / "bench" / "service.json"))
     args = p.parse_args()
 
     rig, pngs = read_capture(args.capture)
+    if args.bilevel:
+        import cv2
+        import numpy as np
+
+        from service.client import png_bytes
+
+        pngs = {k: png_bytes(cv2.imdecode(np.frombuffer(v, np.uint8), cv2.IMREAD_GRAYSCALE))
+                for k, v in pngs.items()}
     params = {"kind": args.kind}
     if args.resolution:
         params["resolution"] = args.resolution
-    report: dict = {"capture": args.capture, "params": params, "runs": []}
+    report: dict = {"capture": args.capture, "params": params, "bilevel": args.bilevel,
+                    "runs": []}
     cases = [("noop", "worker.pool:noop_job", 1)] + [
         ("pipeline", "worker.pipeline:run_job", int(w)) for w in args.workers.split(",")]
     for label, job_fn, workers in cases:

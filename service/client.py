@@ -91,7 +91,11 @@ RETRY_STATUS = {429, 500, 502, 503, 504}
 
 
 def png_bytes(value: Any) -> bytes:
-    """PNG bytes from bytes, a path, or a 2-D array (nonzero = foreground)."""
+    """PNG bytes from bytes, a path, or a 2-D array (nonzero = foreground).
+
+    Arrays go as 1-bit PNGs: quicker to encode here and to decode in the worker than 8-bit
+    ones (an eighth of the bytes to inflate), for about the same upload size.
+    """
     if isinstance(value, bytes | bytearray | memoryview):
         return bytes(value)
     if isinstance(value, str | Path):
@@ -103,7 +107,8 @@ def png_bytes(value: Any) -> bytes:
         arr = np.asarray(value)
         if arr.ndim != 2:
             raise ValueError(f"a silhouette array must be 2-D (h, w), got shape {arr.shape}")
-        ok, buf = cv2.imencode(".png", (arr != 0).astype(np.uint8) * 255)
+        ok, buf = cv2.imencode(".png", (arr != 0).astype(np.uint8) * 255,
+                               [cv2.IMWRITE_PNG_BILEVEL, 1])
         if not ok:
             raise ValueError("could not encode the silhouette as PNG")
         return buf.tobytes()

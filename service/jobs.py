@@ -476,6 +476,8 @@ class JobManager:
                 self.metrics.queue_wait.observe(max(0.0, event.at - _parse_ts(job["created_at"])))
                 log.info("job started", extra={"job_id": event.job_id, "worker": event.worker})
             return
+        if event.stage == "done":  # the outcome follows at once and stores stage 'done' itself
+            return
         fraction = max(running.progress, min(1.0, float(event.fraction)))
         if event.stage != running.stage:
             if running.stage not in ("queued", "started"):

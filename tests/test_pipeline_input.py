@@ -139,3 +139,10 @@ def test_parse_rig_cached_matches_parse_rig_and_never_caches_errors():
     for i in range(40):  # bounded
         parse_rig_cached({**RIG, "up": [0, 0, 1 + i]})
     assert len(_RIG_CACHE) <= 16
+    # A cached rig with a null where NaN is refused must not let the NaN rig through: the
+    # fast key (orjson) writes NaN as null too, so such keys are made by json, which does not.
+    nulled = {**RIG, "cameras": [dict(RIG["cameras"][0], dist=None), *RIG["cameras"][1:]]}
+    parse_rig_cached(nulled)
+    nan = {**RIG, "cameras": [dict(RIG["cameras"][0], dist=float("nan")), *RIG["cameras"][1:]]}
+    with pytest.raises(RigError):
+        parse_rig_cached(nan)

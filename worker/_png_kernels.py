@@ -23,33 +23,32 @@ def unfilter_mask(raw: np.ndarray, height: int, width: int, depth: int, out: np.
     the left (PNG spec 9.2: bpp = 1).  nogil: a frame's cameras decode on parallel threads.
     """
     n = (width * depth + 7) // 8
-    prev = np.zeros(n, np.int32)  # row -1 is all zeros
-    cur = np.zeros(n, np.int32)
+    prev = np.zeros(n, np.uint8)  # row -1 is all zeros
+    cur = np.zeros(n, np.uint8)
     for y in range(height):
-        base = y * (n + 1)
-        f = raw[base]
-        row = raw[base + 1:base + 1 + n]
-        if f == 0:
+        base = y * (n + 1) + 1
+        f = raw[base - 1]
+        if f == 0:  # None
             for x in range(n):
-                cur[x] = row[x]
-        elif f == 1:  # Sub: add the byte to the left
-            left = 0
+                cur[x] = raw[base + x]
+        elif f == 1:  # Sub: add the byte to the left (uint8 arithmetic wraps modulo 256)
+            left = np.uint8(0)
             for x in range(n):
-                left = (row[x] + left) & 0xFF
+                left = np.uint8(raw[base + x] + left)
                 cur[x] = left
         elif f == 2:  # Up: add the byte above
             for x in range(n):
-                cur[x] = (row[x] + prev[x]) & 0xFF
+                cur[x] = np.uint8(raw[base + x] + prev[x])
         elif f == 3:  # Average of left and above, rounded down
             left = 0
             for x in range(n):
-                left = (row[x] + ((left + prev[x]) >> 1)) & 0xFF
+                left = (np.int32(raw[base + x]) + ((left + np.int32(prev[x])) >> 1)) & 0xFF
                 cur[x] = left
         elif f == 4:  # Paeth: the one of left, above, upper-left nearest to left + above - upper-left
             a = 0
             c = 0
             for x in range(n):
-                b = prev[x]
+                b = np.int32(prev[x])
                 p = a + b - c
                 pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
                 if pa <= pb and pa <= pc:
@@ -58,7 +57,7 @@ def unfilter_mask(raw: np.ndarray, height: int, width: int, depth: int, out: np.
                     pred = b
                 else:
                     pred = c
-                a = (row[x] + pred) & 0xFF
+                a = (np.int32(raw[base + x]) + pred) & 0xFF
                 cur[x] = a
                 c = b
         else:
@@ -67,7 +66,10 @@ def unfilter_mask(raw: np.ndarray, height: int, width: int, depth: int, out: np.
             for x in range(width):
                 out[y, x] = cur[x] != 0
         else:  # 1 bit per pixel, most significant bit first
-            for x in range(width):
-                out[y, x] = (cur[x >> 3] >> (7 - (x & 7))) & 1
+            for xb in range(n):
+                v = cur[xb]
+                x0 = xb * 8
+                for k in range(min(8, width - x0)):
+                    out[y, x0 + k] = (v >> (7 - k)) & 1
         prev, cur = cur, prev
     return True

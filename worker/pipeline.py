@@ -251,7 +251,21 @@ def _decode_pool() -> Any:
     return _DECODE_POOL
 
 
-_RIG_CACHE: dict[str, Rig] = {}
+def _canonical(data: Any) -> bytes:
+    """Key-sorted JSON of ``data``: orjson (fast), or json where orjson wrote a ``null``
+    (orjson writes NaN as null; json keeps NaN and null apart, so they never share a key)."""
+    import orjson
+
+    try:
+        text = orjson.dumps(data, option=orjson.OPT_SORT_KEYS)
+    except TypeError:
+        text = b"null"
+    if b"null" not in text:
+        return text
+    return json.dumps(data, sort_keys=True, allow_nan=True).encode()
+
+
+_RIG_CACHE: dict[bytes, Rig] = {}
 _RIG_CACHE_SIZE = 16
 
 
@@ -261,7 +275,7 @@ def parse_rig_cached(data: Any) -> Rig:
     ``Rig`` is frozen, so sharing one between jobs is safe; only valid rigs are remembered.
     """
     try:
-        key = json.dumps(data, sort_keys=True, allow_nan=True)
+        key = _canonical(data)
     except (TypeError, ValueError):
         return parse_rig(data)
     rig = _RIG_CACHE.get(key)

@@ -38,10 +38,13 @@ _api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False,
                                description="the same key, for clients that cannot set Authorization")
 
 
-def authorize(request: Request,
+async def authorize(request: Request,
               bearer: HTTPAuthorizationCredentials | None = Depends(_bearer),
               header_key: str | None = Depends(_api_key_header)) -> str | None:
     """The caller's tenant (None while no keys are configured: everyone sees everything).
+
+    ``async`` on purpose: it only compares digests in memory, and FastAPI runs a plain
+    ``def`` dependency on the thread pool, a thread hop on every request.
 
     With keys: ``Authorization: Bearer KEY`` (or ``X-API-Key: KEY``); none -> 401, an unknown
     key -> 403.  The key is never logged; the tenant id (a digest prefix) may be.
@@ -65,9 +68,9 @@ def authorize(request: Request,
     return tenant
 
 
-def authorize_metrics(request: Request,
+async def authorize_metrics(request: Request,
                       bearer: HTTPAuthorizationCredentials | None = Depends(_bearer),
                       header_key: str | None = Depends(_api_key_header)) -> None:
     """``/metrics`` needs a key only with ``HULLSKEL_METRICS_AUTH=true`` (and keys set)."""
     if request.app.state.settings.metrics_auth:
-        authorize(request, bearer, header_key)
+        await authorize(request, bearer, header_key)
