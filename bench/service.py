@@ -96,7 +96,7 @@ def main() -> int:
     p.add_argument("--kind", default="full", choices=("full", "carve"))
     p.add_argument("--resolution", type=int, default=None)
     p.add_argument("--frames", type=int, default=20, help="frames per throughput run")
-    p.add_argument("--repeats", type=int, default=20, help="frames per overhead run")
+    p.add_argument("--repeats", type=int, default=60, help="frames per overhead run")
     p.add_argument("--workers", default="1,2")
     p.add_argument("--bilevel", action="store_true", help="send the masks as 1-bit PNGs")
     p.add_argument("--out", default=str(ROOT / "out" / "bench" / "service.json"))

@@ -105,6 +105,24 @@ def test_decode_silhouettes_names_cameras():
         decode_silhouettes(rig, {"a": png, "b": _png(np.zeros((5, 8), np.uint8))})
 
 
+@pytest.mark.parametrize("parallel_from_px", [0, 10**12])
+def test_decode_silhouettes_threads_or_not_same_answer(monkeypatch, parallel_from_px):
+    """Small frames decode on the job's thread, big ones on the pool: same masks, same error."""
+    import worker.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "PARALLEL_DECODE_PX", parallel_from_px)
+    rig = parse_rig(RIG)
+    a, b = np.zeros((6, 8), np.uint8), np.zeros((6, 8), np.uint8)
+    a[1:3, 2:5], b[4, 7] = 255, 9
+    out = decode_silhouettes(rig, {"a": _png(a), "b": _png(b)})
+    np.testing.assert_array_equal(out["a"], a > 0)
+    np.testing.assert_array_equal(out["b"], b > 0)
+    bad = _png(np.zeros((5, 8), np.uint8))
+    with pytest.raises(InputError) as err:  # both bad: the first camera's error wins
+        decode_silhouettes(rig, {"a": bad, "b": b"not a png"})
+    assert err.value.loc == ["silhouettes", "a"]
+
+
 def test_volume_round_trip_and_rejects_garbage():
     occ = np.zeros((4, 5, 6), bool)
     occ[1:3, 2, 3] = True

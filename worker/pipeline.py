@@ -209,16 +209,23 @@ def decode_silhouettes(rig: Rig, pngs: dict[str, bytes]) -> dict[str, np.ndarray
     if missing:
         raise InputError(["silhouettes", missing[0]], f"no silhouette for camera {missing[0]!r}")
     cams = rig.cameras
-    pool = _decode_pool() if len(cams) > 1 else None
+    pixels = sum(c.width * c.height for c in cams)
+    pool = _decode_pool() if len(cams) > 1 and pixels >= PARALLEL_DECODE_PX else None
     if pool is None:
         return {c.name: decode_silhouette(pngs[c.name], c.width, c.height, ["silhouettes", c.name])
                 for c in cams}
-    # cv2.imdecode releases the GIL: the cameras decode side by side (first error wins, in
+    # the decoders release the GIL: the cameras decode side by side (first error wins, in
     # camera order, exactly as the sequential loop would raise it)
     futures = [pool.submit(decode_silhouette, pngs[c.name], c.width, c.height,
                            ["silhouettes", c.name]) for c in cams]
     return {c.name: f.result() for c, f in zip(cams, futures, strict=True)}
 
+
+# Below this many pixels a frame decodes on the job's own thread.  In the service the other
+# core is busy at that moment (answering the submit, taking the long-poll), and the hand-offs
+# cost more than they save: 7 VGA masks took 1.6 ms on one thread against 3.0 ms on two
+# (bench/service.py, 1 worker on 2 cores).  Big frames still gain from parallel threads.
+PARALLEL_DECODE_PX = 8_000_000
 
 _DECODE_POOL: Any = None
 _DECODE_POOL_PID = 0
