@@ -337,6 +337,9 @@ class JobManager:
         self.metrics = Metrics(store, self.queue_depth)
         self._cond = threading.Condition()
         self._inflight: dict[str, _Running] = {}
+        # Jobs whose outcome is in but whose ending is not stored yet: their row may still
+        # say 'queued' (the 'started' write lost or late), so the dispatcher must skip them.
+        self._finishing: set[str] = set()
         self._broken: list[tuple[str, _Running]] = []
         self._stopping = False
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -404,7 +407,9 @@ class JobManager:
             return
         if self._unstored:
             self._store_unstored()
-        job_id = self.store.next_queued(set(self._inflight))
+        with self._cond:
+            busy = set(self._inflight) | self._finishing | set(self._unstored)
+        job_id = self.store.next_queued(busy)
         if job_id is None:
             with self._cond:
                 self._cond.wait(timeout=0.5)
@@ -495,6 +500,15 @@ class JobManager:
             running = self._inflight.pop(job_id, None) or _Running()
             if self._stopping:
                 return  # left 'running' in the store: the next start requeues it
+            self._finishing.add(job_id)  # out of capacity, not yet out of the dispatcher's way
+        try:
+            self._on_outcome(job_id, running, future)
+        finally:
+            with self._cond:
+                self._finishing.discard(job_id)
+
+    def _on_outcome(self, job_id: str, running: _Running, future: Any) -> None:
+        with self._cond:
             try:
                 outcome = future.result()
             except BaseException as exc:  # noqa: BLE001

@@ -111,3 +111,10 @@ def fake_job(payload: dict, progress=None) -> dict:
                             origin=np.array([1.0, 2.0, 3.0]), voxel_size=np.float64(10.0))
         result["volume_npz"] = buf.getvalue()
     return result
+
+
+def counting_job(payload: dict, progress=None) -> dict:
+    """Appends a line to ``$FAKE_RUNS_FILE`` each time it runs (tests count runs)."""
+    with open(os.environ["FAKE_RUNS_FILE"], "a") as f:
+        f.write("ran\n")
+    return {"joints": {}, "timings_ms": {"total": 0.0}, "warnings": []}

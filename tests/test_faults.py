@@ -211,3 +211,36 @@ def test_sqlite_busy_is_retried_not_500(tmp_path):
         db.close()
     finally:
         server.stop()
+
+
+class _NoStartEvents(ThreadExecutor):
+    """Jobs whose 'started' event never reaches the store (a lost or failed progress write):
+    the store says 'queued' until the outcome is stored."""
+
+    def start(self, on_progress):
+        super().start(lambda event: None if event.stage == "started" else on_progress(event))
+
+
+def test_a_job_ending_is_never_dispatched_again(tmp_path, monkeypatch):
+    """Between a job's outcome and its stored ending the row may still say 'queued'; the
+    dispatcher must not run it a second time (it once did: a carve job ended twice)."""
+    from service.store import Store
+
+    runs = tmp_path / "runs"
+    monkeypatch.setenv("FAKE_RUNS_FILE", str(runs))
+    slow = Store.finish_job
+
+    def finish_slowly(self, *a, **kw):
+        time.sleep(0.5)  # a slow disk: the window in which the dispatcher looks again
+        return slow(self, *a, **kw)
+
+    monkeypatch.setattr(Store, "finish_job", finish_slowly)
+    s = Settings(data_dir=tmp_path, workers=1, job_fn="service_fakes:counting_job",
+                 min_free_bytes=0)
+    with TestClient(create_app(s, executor=_NoStartEvents(1, tmp_path, "service_fakes:counting_job")),
+                    raise_server_exceptions=False) as client:
+        until(lambda: client.get("/readyz").status_code == 200, what="ready")
+        job_id = submit(client).json()["id"]
+        until(lambda: status_of(client, job_id) == "succeeded", what="succeeded")
+        time.sleep(0.3)
+    assert runs.read_text().split() == ["ran"]  # once
