@@ -190,47 +190,43 @@ def cmd_take(args: argparse.Namespace) -> int:
         body["filter"] = False
     elif args.cutoff is not None:
         body["filter"] = {"cutoff_hz": args.cutoff}
-    with _client(args.url, args.api_key, args.http_timeout) as http:
-        r = http.post("/v1/takes", json=body)
-        if r.status_code != 201:
-            return _problem(r)
-        take = r.json()
-        print(f"take {take['id']}", file=sys.stderr)
-        with ProgressBar(len(frames), "sent", enabled=not args.quiet) as bar:
-            for i, folder in enumerate(frames):
-                pngs = [("silhouette", (p.name, p.read_bytes(), "image/png"))
-                        for p in sorted(folder.glob("*.png"))]
-                r = http.post(f"/v1/takes/{take['id']}/frames", data={"index": str(i)},
-                              files=pngs, headers={"Idempotency-Key": f"{take['id']}-{i}"})
-                while r.status_code == 429:  # queue full: wait as told, then send again
-                    time.sleep(float(r.headers.get("Retry-After", "1")))
-                    r = http.post(f"/v1/takes/{take['id']}/frames", data={"index": str(i)},
-                                  files=pngs, headers={"Idempotency-Key": f"{take['id']}-{i}"})
-                if r.status_code != 202:
-                    return _problem(r)
-                bar.advance(note=folder.name)
-        deadline = time.monotonic() + args.timeout
-        with ProgressBar(len(frames), "done", enabled=not args.quiet) as bar:
-            while True:
-                take = http.get(f"/v1/takes/{take['id']}").json()
-                c = take["counts"]
-                ended = c["succeeded"] + c["failed"] + c["cancelled"]
-                bar.update(ended, note=f"{c['failed']} failed" if c["failed"] else "")
-                if take["done"] or time.monotonic() > deadline:
-                    break
-                time.sleep(0.5)
-        if not take["done"]:
-            return _die(f"take {take['id']} not done after {args.timeout} s", 1)
-        if args.export:
-            fmt = Path(args.export).suffix.lstrip(".").lower()
-            if fmt not in EXPORT_FORMATS:
-                return _die(f"--export needs a .bvh, .trc, .csv or .json name, got {args.export}")
-            r = http.get(f"/v1/takes/{take['id']}/export", params={"format": fmt})
-            if r.status_code != 200:
-                return _problem(r)
-            _write(args.export, r.text)
-    print(json.dumps({k: take[k] for k in ("id", "counts", "segment_lengths", "links")}, indent=2))
-    return 1 if take["counts"]["succeeded"] == 0 else 0
+    from service.client import APIError, Client
+
+    try:
+        with Client(args.url, api_key=args.api_key, timeout=args.http_timeout) as hs:
+            take = hs.create_take(**body)
+            print(f"take {take.id}", file=sys.stderr)
+            with ProgressBar(len(frames), "sent", enabled=not args.quiet) as bar:
+                for i, folder in enumerate(frames):
+                    pngs = {p.stem: p.read_bytes() for p in sorted(folder.glob("*.png"))}
+                    # a full queue (429) is waited out as the server says, by the SDK
+                    hs.add_frame(take.id, silhouettes=pngs, index=i,
+                                 idempotency_key=f"{take.id}-{i}")
+                    bar.advance(note=folder.name)
+            deadline = time.monotonic() + args.timeout
+            with ProgressBar(len(frames), "done", enabled=not args.quiet) as bar:
+                while True:
+                    take = hs.get_take(take.id)
+                    c = take.counts
+                    ended = c["succeeded"] + c["failed"] + c["cancelled"]
+                    bar.update(ended, note=f"{c['failed']} failed" if c["failed"] else "")
+                    if take.done or time.monotonic() > deadline:
+                        break
+                    time.sleep(0.5)
+            if not take.done:
+                return _die(f"take {take.id} not done after {args.timeout} s", 1)
+            if args.export:
+                fmt = Path(args.export).suffix.lstrip(".").lower()
+                if fmt not in EXPORT_FORMATS:
+                    return _die(f"--export needs a .bvh, .trc, .csv or .json name, got {args.export}")
+                _write(args.export, hs.export_take(take.id, fmt))
+    except APIError as exc:
+        for e in exc.errors:
+            print(f"  {'.'.join(map(str, e['loc']))}: {e['msg']}", file=sys.stderr)
+        return _die(str(exc), 1 if exc.status == 409 else 2)
+    view = take.model_dump()
+    print(json.dumps({k: view[k] for k in ("id", "counts", "segment_lengths", "links")}, indent=2))
+    return 1 if take.counts["succeeded"] == 0 else 0
 
 
 # --------------------------------------------------------------------------- parsers

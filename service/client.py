@@ -24,7 +24,7 @@ from typing import Any
 
 import httpx
 
-from service.models import TERMINAL, Job, JobList, Problem, Result, RigOut
+from service.models import TERMINAL, Job, JobList, Problem, Result, RigOut, Take, TakeFrame, Tracks
 
 __all__ = ["Client", "AsyncClient", "APIError", "BadRequest", "Unauthorized", "Forbidden",
            "NotFound", "Conflict", "PayloadTooLarge", "UnsupportedMediaType", "InvalidInput",
@@ -75,9 +75,10 @@ class JobFailed(APIError):
 
 
 class WaitTimeout(TimeoutError):
-    def __init__(self, job: Job | None, timeout: float):
+    def __init__(self, job: Job | None, timeout: float, what: str | None = None):
         self.job = job
-        super().__init__(f"job {job.id if job else '?'} not done after {timeout} s")
+        what = what or f"job {job.id if job else '?'}"
+        super().__init__(f"{what} not done after {timeout} s")
 
 
 _BY_STATUS: dict[int, type[APIError]] = {
@@ -190,6 +191,42 @@ class _Core:
             return {"method": "POST", "url": "/v1/jobs", "json": body, "headers": headers}
         return {"method": "POST", "url": "/v1/jobs", "data": data, "files": files,
                 "headers": headers}
+
+    @staticmethod
+    def take_request(*, rig: Any = None, rig_id: str | None = None, params: dict | None = None,
+                     fps: float | None = None, filter: bool | dict | None = None,
+                     hold_segment_lengths: int | None = None) -> dict[str, Any]:
+        """httpx keyword arguments for ``POST /v1/takes``."""
+        if isinstance(rig, str | Path):
+            rig = json.loads(Path(rig).read_text())
+        body = {k: v for k, v in {"rig": rig, "rig_id": rig_id, "params": params, "fps": fps,
+                                  "filter": filter,
+                                  "hold_segment_lengths": hold_segment_lengths}.items()
+                if v is not None}
+        return {"method": "POST", "url": "/v1/takes", "json": body}
+
+    def frame_request(self, take_id: str, *, silhouettes: Mapping[str, Any],
+                      index: int | None = None, timestamp: float | None = None,
+                      params: dict | None = None,
+                      idempotency_key: str | None = None) -> dict[str, Any]:
+        """httpx keyword arguments for ``POST /v1/takes/{id}/frames`` (multipart)."""
+        req = self.submit_request(silhouettes=silhouettes, params=params,
+                                  idempotency_key=idempotency_key)
+        if index is not None:
+            req["data"]["index"] = str(int(index))
+        if timestamp is not None:
+            req["data"]["timestamp"] = repr(float(timestamp))
+        req["url"] = f"/v1/takes/{take_id}/frames"
+        return req
+
+    @staticmethod
+    def export_params(format: str, filter: bool, out_units: str | None,
+                      y_up: bool) -> dict[str, str]:
+        query = {"format": format, "filter": str(bool(filter)).lower(),
+                 "y_up": str(bool(y_up)).lower()}
+        if out_units:
+            query["out_units"] = out_units
+        return query
 
     def delay(self, attempt: int, response: httpx.Response | None) -> float:
         """Full-jitter exponential backoff, never shorter than the server's Retry-After."""
@@ -373,6 +410,51 @@ class Client(_Base):
         return self.result(job.id)
 
 
+    # ---- takes (a sequence of frames: consistent left/right, held segment lengths, filter)
+    def create_take(self, **kw: Any) -> Take:
+        """A new take: ``rig`` (dict/path) or ``rig_id``, ``params`` for every frame, ``fps``,
+        ``filter`` (False, or ``{"cutoff_hz", "order"}``), ``hold_segment_lengths``."""
+        req = self._core.take_request(**kw)
+        r = self._request(req.pop("method"), req.pop("url"), idempotent=False, **req)
+        return Take.model_validate_json(r.content)
+
+    def get_take(self, take_id: str) -> Take:
+        return Take.model_validate_json(self._request("GET", f"/v1/takes/{take_id}").content)
+
+    def add_frame(self, take_id: str, **kw: Any) -> TakeFrame:
+        """One frame of a take: ``silhouettes`` as for :meth:`submit`, ``index`` or
+        ``timestamp`` (s); retried safely (an ``Idempotency-Key`` is always sent)."""
+        req = self._core.frame_request(take_id, **kw)
+        r = self._request(req.pop("method"), req.pop("url"), **req)
+        return TakeFrame.model_validate_json(r.content)
+
+    def wait_take(self, take_id: str, timeout: float | None = None, poll: float = 0.5) -> Take:
+        """Poll until every frame sent so far has ended; ``WaitTimeout`` after ``timeout`` s."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            take = self.get_take(take_id)
+            if take.done:
+                return take
+            if deadline is not None and time.monotonic() >= deadline:
+                raise WaitTimeout(None, timeout or 0, f"take {take_id}")
+            time.sleep(self._core.wait_step(deadline, poll))
+
+    def tracks(self, take_id: str, filter: bool = True, consistent: bool = True) -> Tracks:
+        params = {"filter": str(filter).lower(), "consistent": str(consistent).lower()}
+        r = self._request("GET", f"/v1/takes/{take_id}/tracks", params=params)
+        return Tracks.model_validate_json(r.content)
+
+    def export_take(self, take_id: str, format: str = "bvh", filter: bool = True,
+                    out_units: str | None = None, y_up: bool = False) -> str:
+        """The take's tracks as BVH, TRC, CSV or JSON text."""
+        params = self._core.export_params(format, filter, out_units, y_up)
+        return self._request("GET", f"/v1/takes/{take_id}/export", params=params).text
+
+    def delete_take(self, take_id: str) -> None:
+        self._request("DELETE", f"/v1/takes/{take_id}")
+
+
+
 class AsyncClient(_Base):
     """Asynchronous twin of :class:`Client` (same methods, awaitable)."""
 
@@ -491,3 +573,42 @@ class AsyncClient(_Base):
     async def run(self, timeout: float | None = None, **kw: Any) -> Result:
         job = await self.wait((await self.submit(**kw)).id, timeout=timeout, raise_on_failure=True)
         return await self.result(job.id)
+
+
+    async def create_take(self, **kw: Any) -> Take:
+        req = self._core.take_request(**kw)
+        r = await self._request(req.pop("method"), req.pop("url"), idempotent=False, **req)
+        return Take.model_validate_json(r.content)
+
+    async def get_take(self, take_id: str) -> Take:
+        r = await self._request("GET", f"/v1/takes/{take_id}")
+        return Take.model_validate_json(r.content)
+
+    async def add_frame(self, take_id: str, **kw: Any) -> TakeFrame:
+        req = self._core.frame_request(take_id, **kw)
+        r = await self._request(req.pop("method"), req.pop("url"), **req)
+        return TakeFrame.model_validate_json(r.content)
+
+    async def wait_take(self, take_id: str, timeout: float | None = None,
+                        poll: float = 0.5) -> Take:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            take = await self.get_take(take_id)
+            if take.done:
+                return take
+            if deadline is not None and time.monotonic() >= deadline:
+                raise WaitTimeout(None, timeout or 0, f"take {take_id}")
+            await asyncio.sleep(self._core.wait_step(deadline, poll))
+
+    async def tracks(self, take_id: str, filter: bool = True, consistent: bool = True) -> Tracks:
+        params = {"filter": str(filter).lower(), "consistent": str(consistent).lower()}
+        r = await self._request("GET", f"/v1/takes/{take_id}/tracks", params=params)
+        return Tracks.model_validate_json(r.content)
+
+    async def export_take(self, take_id: str, format: str = "bvh", filter: bool = True,
+                          out_units: str | None = None, y_up: bool = False) -> str:
+        params = self._core.export_params(format, filter, out_units, y_up)
+        return (await self._request("GET", f"/v1/takes/{take_id}/export", params=params)).text
+
+    async def delete_take(self, take_id: str) -> None:
+        await self._request("DELETE", f"/v1/takes/{take_id}")

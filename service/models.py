@@ -157,3 +157,75 @@ class Health(_Open):
     workers: int | None = None
     executor: str | None = None
     queue_depth: int | None = None
+
+
+# --------------------------------------------------------------------------- takes (SDK types)
+
+
+class TakeFrameState(_Open):
+    slot: int
+    index: int | None = None
+    timestamp: float | None = None
+    time: float | None = Field(None, description="seconds from the take's start")
+    job_id: str
+    status: JobStatus
+    stage: str | None = None
+    progress: float = 0.0
+    segment_lengths_held: bool = False
+
+
+class TakeSegmentLengths(_Open):
+    status: Literal["given", "held", "estimating", "off"]
+    hold_after: int = 0
+    values: dict[str, float] | None = None
+    from_frames: list[int] | None = None
+
+
+class Take(_Open):
+    """``GET /v1/takes/{id}``: the take, its frames' jobs, its segment-length policy."""
+
+    id: str
+    rig_id: str | None = None
+    params: dict = {}
+    fps: float
+    filter: dict | None = None
+    segment_lengths: TakeSegmentLengths
+    created_at: str
+    frame_count: int = 0
+    counts: dict[str, int] = {}
+    done: bool = True
+    frames: list[TakeFrameState] = []
+    links: dict[str, str] = {}
+
+
+class TakeFrame(Job):
+    """``POST /v1/takes/{id}/frames``: the frame's job, and where it sits in the take."""
+
+    take_id: str
+    slot: int
+    index: int | None = None
+    timestamp: float | None = None
+    segment_lengths_held: bool = False
+
+
+class TrackFrame(_Open):
+    slot: int
+    time: float
+    job_id: str | None = None
+    status: str
+    swapped: dict[str, bool] = {}
+    joints: dict[str, Vec3] | None = Field(None, description="None: no joints for this slot")
+
+
+class Tracks(_Open):
+    """``GET /v1/takes/{id}/tracks``: joints per slot, first to last."""
+
+    take_id: str
+    fps: float
+    units: str = "mm"
+    up: Vec3 = [0.0, 0.0, 1.0]
+    joint_names: list[str] = []
+    bones: list[list[str]] = []
+    left_right: str = "consistent"
+    filter: dict | None = None
+    frames: list[TrackFrame] = []

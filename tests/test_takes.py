@@ -289,3 +289,64 @@ def test_takes_belong_to_their_tenant(rig, pngs, tmp_path_factory):
             assert wait_take(alice, tid)["counts"]["succeeded"] == 1
     finally:
         srv.stop()
+
+
+def test_sdk_takes_sync_and_async(server, rig, pngs):
+    """The SDK's take methods, typed, against the live server (sync, then async)."""
+    import asyncio
+
+    from service.client import AsyncClient, Client, NotFound, WaitTimeout
+    from service.models import Take, TakeFrame, Tracks
+
+    with Client(server.url, timeout=60) as hs:
+        take = hs.create_take(rig=rig, fps=FPS, params={"resolution": 64}, filter=False,
+                              hold_segment_lengths=0)
+        assert isinstance(take, Take) and take.fps == FPS and take.filter is None
+        assert take.segment_lengths.status == "off"
+        frames = [hs.add_frame(take.id, silhouettes=pngs, index=i,
+                               params={"take_fake": {"t": i / FPS, "swap_legs": i == 2}})
+                  for i in range(4)]
+        assert all(isinstance(f, TakeFrame) for f in frames)
+        assert [f.slot for f in frames] == [0, 1, 2, 3] and frames[0].take_id == take.id
+        by_time = hs.add_frame(take.id, silhouettes=pngs, timestamp=6 / FPS,
+                               params={"take_fake": {"t": 6 / FPS}}, idempotency_key="f6")
+        again = hs.add_frame(take.id, silhouettes=pngs, timestamp=6 / FPS,
+                             params={"take_fake": {"t": 6 / FPS}}, idempotency_key="f6")
+        assert by_time.slot == 6 and by_time.timestamp == pytest.approx(6 / FPS)
+        assert again.id == by_time.id  # a retried frame: the same job
+        done = hs.wait_take(take.id, timeout=30)
+        assert done.done and done.counts["succeeded"] == 5 and len(done.frames) == 5
+        tracks = hs.tracks(take.id)
+        assert isinstance(tracks, Tracks) and [f.slot for f in tracks.frames] == list(range(7))
+        assert tracks.frames[5].status == "missing" and tracks.frames[5].joints is None
+        assert tracks.frames[2].swapped["legs"] and not tracks.frames[1].swapped["legs"]
+        truth = walking_joints(2 / FPS)
+        np.testing.assert_allclose(tracks.frames[2].joints["left_ankle"], truth["left_ankle"],
+                                   atol=1e-6)  # the swap undone
+        assert hs.export_take(take.id, "csv").splitlines()[0].startswith("frame,time,torso_x")
+        assert "Frames: 7" in hs.export_take(take.id, "bvh", out_units="m")
+        slow = hs.create_take(rig=rig, fps=FPS)
+        hs.add_frame(slow.id, silhouettes=pngs, index=0,
+                     params={"take_fake": {"t": 0.0, "sleep": 2.0}})
+        with pytest.raises(WaitTimeout, match=f"take {slow.id} not done"):
+            hs.wait_take(slow.id, timeout=0.3, poll=0.1)
+        hs.delete_take(take.id)
+        with pytest.raises(NotFound):
+            hs.get_take(take.id)
+
+    async def run() -> None:
+        async with AsyncClient(server.url, timeout=60) as ahs:
+            t = await ahs.create_take(rig=rig, fps=FPS, filter={"cutoff_hz": 5.0})
+            assert t.filter["cutoff_hz"] == 5.0
+            f = await ahs.add_frame(t.id, silhouettes=pngs, params={"take_fake": {"t": 0.0}})
+            assert f.slot == 0
+            d = await ahs.wait_take(t.id, timeout=30)
+            assert d.counts["succeeded"] == 1
+            tr = await ahs.tracks(t.id, filter=False)
+            assert tr.frames[0].joints is not None
+            assert (await ahs.export_take(t.id, "json")).startswith("{")
+            await ahs.delete_take(t.id)
+            with pytest.raises(NotFound):
+                await ahs.get_take(t.id)
+
+    asyncio.run(run())
