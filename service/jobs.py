@@ -353,6 +353,9 @@ class JobManager:
         # Inputs of jobs submitted by this process, kept in memory once they are on disk so
         # the dispatcher need not read them back (bounded; anything else is read from disk).
         self._staged: dict[str, tuple[dict, dict, dict[str, bytes], bytes | None, str | None]] = {}
+        # Round robin across tenants: the dispatch count at which each tenant was last served.
+        self._served: dict[str | None, int] = {}
+        self._dispatches = 0
         self._staged_bytes = 0
 
     # ------------------------------------------------------------------ lifecycle
@@ -409,11 +412,14 @@ class JobManager:
             self._store_unstored()
         with self._cond:
             busy = set(self._inflight) | self._finishing | set(self._unstored)
-        job_id = self.store.next_queued(busy)
-        if job_id is None:
+        picked = self.store.next_queued(busy, self._served)
+        if picked is None:
             with self._cond:
                 self._cond.wait(timeout=0.5)
             return
+        job_id, tenant = picked
+        self._dispatches += 1
+        self._served[tenant] = self._dispatches
         self._dispatch(job_id)
 
     def _stage(self, job_id: str, inputs: tuple) -> None:

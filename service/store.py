@@ -482,12 +482,23 @@ class Store:
         if old.is_dir():  # the older layout
             shutil.rmtree(old, ignore_errors=True)
 
-    def next_queued(self, exclude: set[str], limit: int = 64) -> str | None:
-        for row in self._q("SELECT id FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT ?",
-                           (limit + len(exclude),)):
-            if row["id"] not in exclude:
-                return row["id"]
-        return None
+    def next_queued(self, exclude: set[str], served: dict | None = None
+                    ) -> tuple[str, str | None] | None:
+        """The job to run next: each tenant's oldest queued job is a candidate, and the tenant
+        served longest ago (``served[tenant]``: a dispatch counter; never served first) wins,
+        then the oldest job.  So one tenant's burst cannot hold another's frames back behind
+        it (round robin); with one tenant (or auth off) this is plain FIFO.  ``exclude``: ids
+        handed out already whose rows may still say 'queued'.  Returns (job id, tenant)."""
+        marks = ", ".join("?" * len(exclude))
+        where = f" AND id NOT IN ({marks})" if exclude else ""
+        # SQLite: with MIN(), the bare columns come from the row holding the minimum
+        rows = self._q(f"SELECT id, tenant, MIN(seq) AS seq FROM jobs WHERE status = 'queued'"
+                       f"{where} GROUP BY tenant", tuple(exclude))
+        if not rows:
+            return None
+        served = served or {}
+        best = min(rows, key=lambda r: (served.get(r["tenant"], -1), r["seq"]))
+        return best["id"], best["tenant"]
 
     def count_by_status(self) -> dict[str, int]:
         counts = dict.fromkeys(("queued", "running", "succeeded", "failed", "cancelled"), 0)

@@ -188,3 +188,17 @@ def test_no_keys_means_one_open_tenant(tmp_path):
         rig_id = c.post("/v1/rigs", json=RIG).json()["id"]
         assert c.get(f"/v1/rigs/{rig_id}").status_code == 200
         assert c.get("/v1/jobs", headers=bearer("anything")).status_code == 200
+
+
+def test_tenants_are_served_in_turn_not_in_arrival_order(tmp_path):
+    """A burst from one tenant does not hold another's frames back behind all of it."""
+    with make_client(tmp_path, api_keys=f"{KEY_A}, {KEY_B}") as c:
+        ready(c)
+        a = [submit(c, KEY_A, fake={"sleep": 0.15}).json()["id"] for _ in range(6)]
+        b = [submit(c, KEY_B, fake={"sleep": 0.15}).json()["id"] for _ in range(2)]
+        done = {j: wait(c, KEY_A, j) for j in a} | {j: wait(c, KEY_B, j) for j in b}
+        assert all(v["status"] == "succeeded" for v in done.values())
+        order = sorted(done, key=lambda j: done[j]["started_at"])
+        # A's first job was running already; then the tenants alternate while both wait
+        assert order.index(b[1]) < order.index(a[3]), [("A" if j in a else "B") for j in order]
+        assert [j for j in order if j in a] == a and [j for j in order if j in b] == b  # FIFO each
