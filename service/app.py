@@ -18,7 +18,7 @@ from pydantic.json_schema import models_json_schema
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service import models
-from service.auth import KeyRing
+from service.auth import FailureLimiter, KeyRing
 from service.jobs import PROBLEM_BASE, JobManager, ProblemError
 from service.settings import Settings
 from service.store import StorageError, Store, StoreBusy
@@ -189,6 +189,7 @@ def create_app(settings: Settings | None = None, executor: Any = None) -> FastAP
                     "Errors are RFC 9457 problem+json.")
     app.state.settings, app.state.store, app.state.manager = settings, store, manager
     app.state.keys = keys
+    app.state.auth_limiter = FailureLimiter(settings.auth_fail_limit, settings.auth_fail_window_s)
     app.include_router(rigs.router)
     app.include_router(jobs.router)
     app.include_router(job_views.router)

@@ -89,3 +89,58 @@ class KeyRing:
             if hmac.compare_digest(d, known):
                 match = known
         return tenant_id(match) if match else None
+
+
+class FailureLimiter:
+    """Locks out a client address after ``limit`` refused keys within ``window_s`` seconds.
+
+    While locked out (until its oldest counted failure leaves the window) every request of
+    that address gets 429 with ``Retry-After``, valid key or not: otherwise a guesser would
+    still learn which of its guesses is right.  ``limit`` 0 turns it off.  At most
+    ``max_clients`` addresses are remembered (the oldest are forgotten), so a flood of
+    addresses cannot grow memory.  Behind a reverse proxy the address is the proxy's unless
+    uvicorn trusts its ``X-Forwarded-For`` (``--forwarded-allow-ips``).
+    """
+
+    def __init__(self, limit: int, window_s: float, max_clients: int = 10_000):
+        import threading
+        from collections import OrderedDict
+
+        self.limit, self.window_s, self.max_clients = int(limit), float(window_s), max_clients
+        self._fails: OrderedDict[str, list[float]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def _recent(self, client: str, now: float) -> list[float]:
+        times = [t for t in self._fails.get(client, ()) if now - t < self.window_s]
+        if times:
+            self._fails[client] = times
+        else:
+            self._fails.pop(client, None)
+        return times
+
+    def retry_after(self, client: str, now: float | None = None) -> float | None:
+        """Seconds until ``client`` may try again, or None when it is not locked out."""
+        if self.limit <= 0:
+            return None
+        import time
+
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            times = self._recent(client, now)
+            if len(times) < self.limit:
+                return None
+            return max(0.0, self.window_s - (now - times[-self.limit]))
+
+    def failed(self, client: str, now: float | None = None) -> None:
+        if self.limit <= 0:
+            return
+        import time
+
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            times = self._recent(client, now)
+            times.append(now)
+            self._fails[client] = times[-self.limit:]
+            self._fails.move_to_end(client)
+            while len(self._fails) > self.max_clients:
+                self._fails.popitem(last=False)

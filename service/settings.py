@@ -33,6 +33,10 @@ class Settings(BaseSettings):
         None, description="comma-separated bearer tokens for /v1/*; each key is a tenant")
     api_keys_file: Path | None = Field(None, description="one key a line (# comments)")
     metrics_auth: bool = Field(False, description="with keys set, /metrics needs one too")
+    auth_fail_limit: int = Field(
+        20, ge=0, description="refused keys from one address within auth_fail_window_s after "
+                              "which it gets 429 until the window passes (0: off)")
+    auth_fail_window_s: float = Field(60.0, gt=0)
     max_queue_per_tenant: int | None = Field(
         None, ge=1, description="queued jobs of one tenant beyond which it gets 429")
     min_free_bytes: int = Field(

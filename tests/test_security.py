@@ -202,3 +202,43 @@ def test_tenants_are_served_in_turn_not_in_arrival_order(tmp_path):
         # A's first job was running already; then the tenants alternate while both wait
         assert order.index(b[1]) < order.index(a[3]), [("A" if j in a else "B") for j in order]
         assert [j for j in order if j in a] == a and [j for j in order if j in b] == b  # FIFO each
+
+
+def test_failure_limiter_window_lockout_and_memory_bound():
+    from service.auth import FailureLimiter
+
+    lim = FailureLimiter(3, 10.0, max_clients=4)
+    for t in (0.0, 1.0, 2.0):
+        assert lim.retry_after("1.2.3.4", now=t) is None
+        lim.failed("1.2.3.4", now=t)
+    assert lim.retry_after("1.2.3.4", now=2.5) == pytest.approx(7.5)  # until the first ages out
+    assert lim.retry_after("5.6.7.8", now=2.5) is None  # others are not affected
+    assert lim.retry_after("1.2.3.4", now=10.5) is None  # the window moved on
+    lim.failed("1.2.3.4", now=10.5)
+    assert lim.retry_after("1.2.3.4", now=10.6) == pytest.approx(0.4)  # 1.0, 2.0, 10.5: 1.0 ages out at 11
+    for i in range(10):
+        lim.failed(f"10.0.0.{i}", now=11.0)
+    assert len(lim._fails) == 4  # bounded
+    off = FailureLimiter(0, 10.0)
+    for _ in range(100):
+        off.failed("x")
+    assert off.retry_after("x") is None
+
+
+def test_guessing_keys_gets_locked_out_even_with_a_right_key(tmp_path):
+    with make_client(tmp_path, api_keys=KEY_A, auth_fail_limit=3) as c:
+        ready(c)
+        for i in range(3):
+            assert c.get("/v1/jobs", headers=bearer(f"guess-{i}")).status_code == 403
+        r = c.get("/v1/jobs", headers=bearer(KEY_A))
+        assert r.status_code == 429 and int(r.headers["retry-after"]) >= 1
+        assert r.headers["content-type"].startswith("application/problem+json")
+        assert r.json()["type"].endswith("/auth-locked-out") and "guess" not in r.text
+        assert c.get("/healthz").status_code == 200  # health stays open
+        metrics = c.get("/metrics").text
+        assert 'hullskel_auth_failures_total{reason="locked_out"}' in metrics
+    with make_client(tmp_path / "off", api_keys=KEY_A, auth_fail_limit=0) as c:
+        ready(c)
+        for i in range(30):
+            assert c.get("/v1/jobs", headers=bearer(f"guess-{i}")).status_code == 403
+        assert c.get("/v1/jobs", headers=bearer(KEY_A)).status_code == 200

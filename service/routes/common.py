@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from fastapi import Depends, Request
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
@@ -54,14 +56,25 @@ async def authorize(request: Request,
         return None
     given = header_key if header_key is not None else (bearer.credentials if bearer else None)
     metrics = request.app.state.manager.metrics
+    limiter = request.app.state.auth_limiter
+    client = request.client.host if request.client else "?"
+    wait = limiter.retry_after(client)
+    if wait is not None:  # too many refused keys from here: no more guesses for a while
+        metrics.auth_failures.labels("locked_out").inc()
+        raise ProblemError(429, "Too many failed attempts",
+                           f"too many requests with a missing or unknown API key from "
+                           f"{client}; try again in {math.ceil(wait)} s",
+                           slug="auth-locked-out", headers={"Retry-After": str(math.ceil(wait))})
     if not given:
         metrics.auth_failures.labels("missing").inc()
+        limiter.failed(client)
         raise ProblemError(401, "Unauthorized", "an API key is required: "
                            "send 'Authorization: Bearer <key>'", slug="unauthorized",
                            headers={"WWW-Authenticate": "Bearer"})
     tenant = keys.tenant_of(given)
     if tenant is None:
         metrics.auth_failures.labels("unknown").inc()
+        limiter.failed(client)
         raise ProblemError(403, "Forbidden", "unknown API key", slug="forbidden",
                            headers={"WWW-Authenticate": 'Bearer error="invalid_token"'})
     request.state.tenant = tenant
