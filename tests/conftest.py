@@ -76,3 +76,28 @@ def pngs(rig) -> dict[str, bytes]:
 @pytest.fixture(scope="session")
 def box_capture(tmp_path_factory) -> Path:
     return write_box_capture(tmp_path_factory.mktemp("capture"))
+
+
+def read_sse(http, path: str, timeout: float = 30.0):
+    """(response, events) of a Server-Sent Events stream, parsed as an EventSource would
+    (a blank line ends an event); each event has ``event``, ``id``, ``data`` (JSON), ``at`` (s)."""
+    import json
+    import time
+
+    events, current = [], {}
+    t0 = time.monotonic()
+    with http.stream("GET", path, timeout=timeout) as r:
+        if r.status_code != 200:
+            r.read()
+            return r, []
+        for line in r.iter_lines():
+            if line == "":
+                if "data" in current:
+                    events.append({"event": current.get("event", "message"),
+                                   "id": current.get("id"), "data": json.loads(current["data"]),
+                                   "at": time.monotonic() - t0})
+                current = {}
+            elif not line.startswith(":"):
+                key, _, value = line.partition(":")
+                current[key] = value[1:] if value.startswith(" ") else value
+    return r, events

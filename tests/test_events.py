@@ -8,6 +8,7 @@ import time
 
 import httpx
 import pytest
+from conftest import read_sse
 
 TERMINAL = ("succeeded", "failed", "cancelled")
 
@@ -26,24 +27,7 @@ def submit(http, rig, pngs, **fake) -> dict:
 
 
 def read_events(http, job_id: str, timeout: float = 30.0) -> tuple[httpx.Response, list[dict]]:
-    """Parse the stream as an EventSource would: blank line ends an event."""
-    events, current = [], {}
-    t0 = time.monotonic()
-    with http.stream("GET", f"/v1/jobs/{job_id}/events", timeout=timeout) as r:
-        if r.status_code != 200:
-            r.read()
-            return r, []
-        for line in r.iter_lines():
-            if line == "":
-                if "data" in current:
-                    events.append({"event": current.get("event", "message"),
-                                   "id": current.get("id"), "data": json.loads(current["data"]),
-                                   "at": time.monotonic() - t0})
-                current = {}
-            elif not line.startswith(":"):
-                key, _, value = line.partition(":")
-                current[key] = value[1:] if value.startswith(" ") else value
-    return r, events
+    return read_sse(http, f"/v1/jobs/{job_id}/events", timeout)
 
 
 def test_events_follow_a_job_to_its_end(http, rig, pngs):

@@ -12,15 +12,27 @@ from pathlib import Path
 
 import pytest
 
-from worker.pool import ProcessExecutor
+from worker.pool import THREAD_ENV, ProcessExecutor
 
 TESTS = str(Path(__file__).parent)
 
 
-@pytest.fixture
-def pool(tmp_path, monkeypatch):
+@pytest.fixture(autouse=True)
+def child_env(monkeypatch):
+    """The executor sets the workers' thread caps in os.environ (children inherit them):
+    undo that afterwards, or Numba in this test process refuses to compile anything more
+    ("Cannot set NUMBA_NUM_THREADS to a different value once the threads have been launched")."""
+    for var in (*THREAD_ENV, "NUMBA_CACHE_DIR"):
+        if var in os.environ:
+            monkeypatch.setenv(var, os.environ[var])
+        else:
+            monkeypatch.delenv(var, raising=False)
     # spawned workers import the job function from tests/ (service_fakes)
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([TESTS, *sys.path]))
+
+
+@pytest.fixture
+def pool(tmp_path):
     events: list = []
     lock = threading.Lock()
 
@@ -93,8 +105,7 @@ def test_cancel_stops_a_running_job(pool):
     pool.forget("job_c")
 
 
-def test_shutdown_fails_what_is_left(tmp_path, monkeypatch):
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([TESTS, *sys.path]))
+def test_shutdown_fails_what_is_left(tmp_path):
     ex = ProcessExecutor(1, tmp_path, "service_fakes:fake_job", warm=False)
     ex.start(lambda event: None)
     running = ex.submit("job_long", payload(sleep=30.0))
@@ -109,8 +120,7 @@ def test_shutdown_fails_what_is_left(tmp_path, monkeypatch):
     assert not ex.ready
 
 
-def test_with_two_workers_only_the_one_that_died_by_itself_is_blamed(tmp_path, monkeypatch):
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([TESTS, *sys.path]))
+def test_with_two_workers_only_the_one_that_died_by_itself_is_blamed(tmp_path):
     names: dict[str, str] = {}
     ex = ProcessExecutor(2, tmp_path, "service_fakes:fake_job", warm=False)
     ex.start(lambda e: names.setdefault(e.job_id, e.worker) if e.stage == "started" else None)

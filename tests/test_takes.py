@@ -9,7 +9,7 @@ import time
 import httpx
 import numpy as np
 import pytest
-from conftest import start_fake_server
+from conftest import read_sse, start_fake_server
 from take_fakes import swapped, walking_joints
 
 from service.cli import main
@@ -350,3 +350,22 @@ def test_sdk_takes_sync_and_async(server, rig, pngs):
                 await ahs.get_take(t.id)
 
     asyncio.run(run())
+
+
+def test_take_events_stream_frames_as_they_end(http, rig, pngs):
+    tid = http.post("/v1/takes", json={"rig": rig, "fps": FPS}).json()["id"]
+    for i in range(3):
+        assert post_frame(http, tid, pngs, index=i, t=i / FPS, sleep=0.5, fail=(i == 1)
+                          ).status_code == 202
+    r, events = read_sse(http, f"/v1/takes/{tid}/events?until_done=true", timeout=30)
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/event-stream")
+    frames = [e["data"] for e in events if e["event"] == "frame"]
+    assert sorted(f["slot"] for f in frames) == [0, 1, 2]
+    assert {f["slot"]: f["status"] for f in frames} == {0: "succeeded", 1: "failed", 2: "succeeded"}
+    takes = [e["data"] for e in events if e["event"] == "take"]
+    assert takes[0]["frame_count"] == 3 and not takes[0]["done"]  # it starts before they end
+    assert takes[-1]["done"] and takes[-1]["counts"]["succeeded"] == 2
+    assert [int(e["id"]) for e in events] == list(range(1, len(events) + 1))
+    r, events = read_sse(http, f"/v1/takes/{tid}/events?timeout=0.6", timeout=30)  # replay, then time out
+    assert len([e for e in events if e["event"] == "frame"]) == 3 and events[-1]["event"] == "take"
+    assert read_sse(http, "/v1/takes/take_nope/events")[0].status_code == 404

@@ -20,6 +20,7 @@ thread caps set before a worker starts take effect before numpy/numba load.
 
 from __future__ import annotations
 
+import gc
 import importlib
 import json
 import logging
@@ -119,6 +120,10 @@ def _worker_main(conn: Any, cancel_dir: str, job_fn: str, warm: bool, threads: i
         pass
     if warm:
         warm_up(job_fn)
+    # Numba's compiled kernels and the imports are here for good: frozen, a full collection
+    # during a job walks only the job's own objects (not hundreds of thousands, tens of ms).
+    gc.collect()
+    gc.freeze()
     with sink.lock:
         conn.send(("ready", worker_name()))
     while True:

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import threading
+import time
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Header, Query, Request, Response
+from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from service import takes as T
 from service.jobs import ProblemError, dumps
-from service.models import Problem
+from service.models import TERMINAL, Problem
 from service.routes.common import PROBLEMS, authorize, is_json, manager_of, store_of
 from service.routes.jobs import MAX_PARTS, MAX_TEXT_PART, _parse_json, _parse_multipart, job_view
 
@@ -187,3 +190,59 @@ async def export_take(request: Request, take_id: str,
                                                          out_units=out_units, y_up=y_up))
     return Response(text, media_type=T.EXPORT_MEDIA[format], headers={
         "Content-Disposition": f'attachment; filename="{take_id}.{format}"'})
+
+
+EVENTS_POLL_S = 0.5  # a take's state is rebuilt from its frames: as often as GET would be polled
+EVENTS_HEARTBEAT_S = 15.0
+
+
+def _sse(event: str, data: dict, seq: int) -> str:
+    return f"id: {seq}\nevent: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+
+
+@router.get("/{take_id}/events",
+            responses={200: {"content": {"text/event-stream": {}},
+                             "description": "`event: take` (frame_count, counts, done, "
+                                            "segment_lengths) on each change, and `event: frame` "
+                                            "(slot, job_id, status) as each frame ends"}})
+async def take_events(request: Request, take_id: str,
+                      timeout: float = Query(3600.0, gt=0, le=86400,
+                                             description="close the stream after this many "
+                                                         "seconds"),
+                      until_done: bool = Query(False, description="close it once every frame "
+                                                                  "sent so far has ended")):
+    """Server-Sent Events of a take: its summary as it changes and each frame as it ends."""
+    take, frames = await run_in_threadpool(_state, request, take_id)  # 404 before streaming
+
+    async def stream():
+        nonlocal take, frames
+        seq, last, ended, beat = 0, None, set(), time.monotonic()
+        deadline = time.monotonic() + timeout
+        yield "retry: 1000\n\n"
+        while True:
+            for fr in frames:
+                if fr["status"] in TERMINAL and fr["slot"] not in ended:
+                    ended.add(fr["slot"])
+                    seq += 1
+                    yield _sse("frame", {"slot": fr["slot"], "job_id": fr["job_id"],
+                                         "status": fr["status"]}, seq)
+            view = T.take_view(take, frames)
+            summary = {"id": take_id, "frame_count": view["frame_count"], "counts": view["counts"],
+                       "done": view["done"], "segment_lengths": view["segment_lengths"]["status"]}
+            if summary != last:
+                last, seq, beat = summary, seq + 1, time.monotonic()
+                yield _sse("take", summary, seq)
+            if (until_done and summary["done"] and summary["frame_count"]) \
+                    or time.monotonic() > deadline or await request.is_disconnected():
+                return
+            if time.monotonic() - beat > EVENTS_HEARTBEAT_S:
+                beat = time.monotonic()
+                yield ": keep-alive\n\n"
+            await asyncio.sleep(EVENTS_POLL_S)
+            try:
+                take, frames = await run_in_threadpool(_state, request, take_id)
+            except ProblemError:  # deleted meanwhile
+                return
+
+    return StreamingResponse(stream(), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
