@@ -6,7 +6,6 @@ Exit codes: 0 done, 1 the job/frame failed, 2 bad input or a refused request.
 from __future__ import annotations
 
 import argparse
-import gc
 import json
 import sys
 from pathlib import Path
@@ -107,10 +106,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
     settings = Settings(**{k: v for k, v in flags.items() if v is not None})
     configure_logging(settings)
     app = create_app(settings)
-    # What is imported by now lives as long as the process: frozen, out of the collector's
-    # sight, a full collection no longer walks ~100k objects (tens of ms) in mid-request.
-    gc.collect()
-    gc.freeze()
     uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level,
                 access_log=False, timeout_graceful_shutdown=5)
     return 0

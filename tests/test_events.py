@@ -4,7 +4,6 @@ streaming from a live server (the existing fake job function, which can sleep an
 from __future__ import annotations
 
 import json
-import time
 
 import httpx
 import pytest

@@ -139,3 +139,17 @@ def test_with_two_workers_only_the_one_that_died_by_itself_is_blamed(tmp_path):
         assert ex.exit_code(names["job_long"]) == -15  # stopped by the pool: not to blame
     finally:
         ex.shutdown()
+
+
+def test_ctrl_c_is_left_to_the_service(pool):
+    """SIGINT (Ctrl-C reaches the whole process group) does not kill a worker mid-job."""
+    import signal
+
+    f = pool.submit("job_i", payload(sleep=0.6))
+    deadline = time.monotonic() + 10
+    while not any(e.job_id == "job_i" for e in pool.events):
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    worker = next(e.worker for e in pool.events if e.job_id == "job_i")
+    os.kill(int(worker.rsplit(":", 1)[1]), signal.SIGINT)
+    assert f.result(timeout=30)["ok"] and pool.alive(worker)

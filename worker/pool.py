@@ -20,11 +20,11 @@ thread caps set before a worker starts take effect before numpy/numba load.
 
 from __future__ import annotations
 
-import gc
 import importlib
 import json
 import logging
 import os
+import signal
 import socket
 import threading
 import time
@@ -109,6 +109,9 @@ def _worker_main(conn: Any, cancel_dir: str, job_fn: str, warm: bool, threads: i
                  parent_pid: int) -> None:
     """A pool worker: warm up, say ready, then run jobs from the pipe one at a time."""
     global _events, _cancel_dir
+    # Ctrl-C reaches the whole process group: the service decides, and stops its workers
+    # itself; a worker that died of it would look like a crash and set off a rebuild.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     sink = _events = _PipeSink(conn)
     _cancel_dir = Path(cancel_dir)
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
@@ -120,10 +123,6 @@ def _worker_main(conn: Any, cancel_dir: str, job_fn: str, warm: bool, threads: i
         pass
     if warm:
         warm_up(job_fn)
-    # Numba's compiled kernels and the imports are here for good: frozen, a full collection
-    # during a job walks only the job's own objects (not hundreds of thousands, tens of ms).
-    gc.collect()
-    gc.freeze()
     with sink.lock:
         conn.send(("ready", worker_name()))
     while True:
@@ -357,6 +356,8 @@ class ProcessExecutor(_CancelFiles):
         deadline = time.monotonic() + self.START_TIMEOUT_S
         try:
             while waiting:
+                if self._closed:
+                    raise BrokenProcessPool("the pool was shut down while starting")
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise TimeoutError(f"workers not warmed up after {self.START_TIMEOUT_S:.0f} s")
