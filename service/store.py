@@ -353,6 +353,18 @@ class Store:
         job["has_volume"] = bool(job["has_volume"])
         return job
 
+    def get_jobs(self, job_ids: list[str]) -> dict[str, dict[str, Any]]:
+        """Many jobs by id in a few statements (a take's frames): ``{id: job}``, unknown ids left out."""
+        cols = ", ".join(_JOB_COLUMNS)
+        out: dict[str, dict[str, Any]] = {}
+        ids = list(dict.fromkeys(job_ids))
+        for at in range(0, len(ids), 500):  # SQLite allows 999 parameters a statement
+            chunk = ids[at:at + 500]
+            rows = self._q(f"SELECT {cols} FROM jobs WHERE id IN ({', '.join('?' * len(chunk))})",
+                           tuple(chunk))
+            out.update((r["id"], self._row(r)) for r in rows)
+        return out
+
     def get_job(self, job_id: str, tenant: str | None = None) -> dict[str, Any] | None:
         """The job; with ``tenant`` only if that tenant made it (None: auth off, any job)."""
         cols = ", ".join(_JOB_COLUMNS)

@@ -301,9 +301,11 @@ def _joints_of(store: Any, job_id: str) -> dict | None:
 def frame_states(takes: TakeStore, store: Any, take: dict) -> list[dict]:
     """Each frame with its job's status; succeeded frames' joints are cached on first sight."""
     out = []
-    for fr in takes.frames(take["id"]):
-        job = store.get_job(fr["job_id"]) or {"status": "failed", "stage": "done", "progress": 0.0,
-                                                "error": {"detail": "job not found"}}
+    frames = takes.frames(take["id"])
+    jobs = store.get_jobs([fr["job_id"] for fr in frames])  # one read, not one per frame
+    for fr in frames:
+        job = jobs.get(fr["job_id"]) or {"status": "failed", "stage": "done", "progress": 0.0,
+                                         "error": {"detail": "job not found"}}
         joints = json.loads(fr["joints"]) if fr["joints"] else None
         if joints is None and job["status"] == "succeeded":
             joints = _joints_of(store, fr["job_id"]) or {}

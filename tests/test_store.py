@@ -1,0 +1,25 @@
+"""service.store.Store pieces not covered through the API tests."""
+
+from __future__ import annotations
+
+import json
+
+from service.store import Store
+
+
+def test_get_jobs_is_get_job_for_many(tmp_path):
+    store = Store(tmp_path)
+    ids = []
+    for i in range(620):  # more than one chunk of 500
+        job = store.create_job(kind="full", rig={"cameras": []}, params={"i": i},
+                               pngs={"a": bytes([i % 256])}, volume=None, source_job=None,
+                               idempotency_key=None, request_hash=None, tenant=f"t{i % 2}")
+        ids.append(job["id"])
+    store.update_job(ids[3], ("queued",), status="running", stage="field")
+    store.finish_job(ids[3], "succeeded", result=json.dumps({"joints": {}}))
+    got = store.get_jobs([*ids, ids[0], "job_nope"])
+    assert set(got) == set(ids)  # unknown ids left out, repeats once
+    for i in (0, 3, 499, 500, 619):
+        assert got[ids[i]] == store.get_job(ids[i])
+    assert got[ids[3]]["status"] == "succeeded" and got[ids[1]]["tenant"] == "t1"
+    assert store.get_jobs([]) == {}
