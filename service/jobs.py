@@ -369,6 +369,7 @@ class JobManager:
         if requeued or cancelled:
             log.info("recovered after restart: %d jobs requeued, %d cancelled", requeued, cancelled)
         self._queued = self.store.count_by_status()["queued"]
+        self.store.storage_problem(self.settings.min_free_bytes)  # a first finding for submits
         self._thread = threading.Thread(target=self._run, name="hullskel-dispatch", daemon=True)
         self._thread.start()
 
@@ -862,7 +863,7 @@ class JobManager:
             raise ProblemError(429, "Queue full", f"you have {per_tenant} jobs queued; try later",
                                slug="queue-full",
                                headers={"Retry-After": str(self.retry_after(per_tenant))})
-        why = self.store.storage_problem(self.settings.min_free_bytes)
+        why = self.store.storage_problem(self.settings.min_free_bytes, block=False)
         if why is not None:
             self.metrics.rejected.labels("storage").inc()
             raise StorageError(why)

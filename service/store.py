@@ -218,13 +218,25 @@ class Store:
         return self._retrying(run)
 
     # ------------------------------------------------------------------ storage health
-    def storage_problem(self, min_free_bytes: int = 0, max_age_s: float = 1.0) -> str | None:
+    def storage_problem(self, min_free_bytes: int = 0, max_age_s: float = 1.0,
+                        block: bool = True) -> str | None:
         """Why jobs cannot be stored now (low space, a dir or the database not writable), or None.
 
-        Probes for real: free space (statvfs), a file written and removed in ``inputs/`` and
-        ``volumes/``, and a row inserted into the database and rolled back.  Cached for
-        ``max_age_s`` so readiness polls and submissions cost at most one probe a second.
+        Probes for real: free space (statvfs), a file written, fsynced and removed in
+        ``inputs/`` and ``volumes/``, and a row inserted into the database and rolled back
+        (about 2 ms).  Cached for ``max_age_s`` so readiness polls and submissions cost at most
+        one probe a second.  ``block=False`` (the submit path) never waits for a probe: it
+        answers the last finding and refreshes a stale one on a background thread, so no
+        submission pays the 2 ms (it was one submission in ten at 10 frames/s).  A write that
+        really fails marks the store at once either way (:meth:`mark_storage_error`).
         """
+        if not block:
+            at, why = self._health
+            if time.monotonic() - at >= max_age_s and self._probe_lock.acquire(blocking=False):
+                self._probe_lock.release()
+                threading.Thread(target=self.storage_problem, args=(min_free_bytes, max_age_s),
+                                 name="hullskel-storage-probe", daemon=True).start()
+            return why
         with self._probe_lock:  # one probe at a time; the others take its answer
             at, why = self._health
             if time.monotonic() - at < max_age_s:

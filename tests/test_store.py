@@ -23,3 +23,29 @@ def test_get_jobs_is_get_job_for_many(tmp_path):
         assert got[ids[i]] == store.get_job(ids[i])
     assert got[ids[3]]["status"] == "succeeded" and got[ids[1]]["tenant"] == "t1"
     assert store.get_jobs([]) == {}
+
+
+def test_submit_path_storage_check_never_waits_for_a_probe(tmp_path, monkeypatch):
+    import time
+
+    store = Store(tmp_path)
+    assert store.storage_problem() is None  # a real, blocking probe: fine
+    calls = []
+
+    def slow_probe(min_free):
+        calls.append(min_free)
+        time.sleep(0.3)
+        return "disk full (fake)"
+
+    monkeypatch.setattr(store, "_probe", slow_probe)
+    time.sleep(0.05)
+    t0 = time.monotonic()
+    assert store.storage_problem(7, max_age_s=0.01, block=False) is None  # last finding
+    assert time.monotonic() - t0 < 0.1  # did not wait for the probe
+    deadline = time.monotonic() + 5
+    while store.storage_problem(7, max_age_s=10, block=False) is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    assert store.storage_problem(7, max_age_s=10, block=False) == "disk full (fake)"
+    assert calls and calls[0] == 7
+    assert store.storage_problem(7, max_age_s=10) == "disk full (fake)"  # cached, blocking too
