@@ -118,3 +118,10 @@ def counting_job(payload: dict, progress=None) -> dict:
     with open(os.environ["FAKE_RUNS_FILE"], "a") as f:
         f.write("ran\n")
     return {"joints": {}, "timings_ms": {"total": 0.0}, "warnings": []}
+
+
+def unpicklable_job(payload: dict, progress=None) -> dict:
+    """A job function whose result cannot be pickled (a lock in it)."""
+    import threading
+
+    return {"joints": {}, "timings_ms": {"total": 0.0}, "warnings": [], "lock": threading.Lock()}

@@ -153,3 +153,16 @@ def test_ctrl_c_is_left_to_the_service(pool):
     worker = next(e.worker for e in pool.events if e.job_id == "job_i")
     os.kill(int(worker.rsplit(":", 1)[1]), signal.SIGINT)
     assert f.result(timeout=30)["ok"] and pool.alive(worker)
+
+
+def test_an_outcome_that_cannot_be_sent_is_a_failed_job_not_a_dead_worker(tmp_path):
+    ex = ProcessExecutor(1, tmp_path, "service_fakes:unpicklable_job", warm=False)
+    ex.start(lambda e: None)
+    try:
+        out = ex.submit("job_u", payload()).result(timeout=30)
+        assert not out["ok"] and out["error"]["kind"] == "internal"
+        assert "cannot be sent back" in out["error"]["detail"] and out["worker"]
+        again = ex.submit("job_v", payload()).result(timeout=30)
+        assert again["worker"] == out["worker"] and ex.restarts == 0  # the same worker lives on
+    finally:
+        ex.shutdown()

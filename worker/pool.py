@@ -135,7 +135,15 @@ def _worker_main(conn: Any, cancel_dir: str, job_fn: str, warm: bool, threads: i
         job_id, payload = message
         outcome = run_task_json(job_fn, job_id, payload)
         with sink.lock:
-            conn.send(("done", job_id, outcome))
+            try:  # pickled before anything is written: a refusal leaves the pipe clean
+                conn.send(("done", job_id, outcome))
+            except Exception as exc:  # noqa: BLE001 - a job function returned something odd
+                conn.send(("done", job_id, {
+                    "ok": False, "worker": outcome.get("worker"),
+                    "started_at": outcome.get("started_at"),
+                    "error": {"kind": "internal", "step": "", "loc": [],
+                              "detail": f"the job's outcome cannot be sent back: "
+                                        f"{type(exc).__name__}: {exc}"}}))
 
 
 def warm_up(job_fn: str) -> None:
