@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 from fastapi import Depends, Request
@@ -87,3 +88,8 @@ async def authorize_metrics(request: Request,
     """``/metrics`` needs a key only with ``HULLSKEL_METRICS_AUTH=true`` (and keys set)."""
     if request.app.state.settings.metrics_auth:
         await authorize(request, bearer, header_key)
+
+
+def sse(event: str, data: dict, seq: int) -> str:
+    """One Server-Sent Event: ``id``, ``event`` and compact-JSON ``data``."""
+    return f"id: {seq}\nevent: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 
 from fastapi import APIRouter, Depends, Query, Request
@@ -12,7 +11,7 @@ from service.jobs import ProblemError
 from service.models import TERMINAL, Problem
 from service.previews import preview_path
 from service.routes import jobs as job_routes
-from service.routes.common import PROBLEMS, authorize, manager_of
+from service.routes.common import PROBLEMS, authorize, manager_of, sse
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"], dependencies=[Depends(authorize)],
                    responses=PROBLEMS)
@@ -52,7 +51,7 @@ def _event(job: dict, seq: int) -> str:
             "progress": job["progress"]}
     if job["status"] == "failed" and job.get("error"):
         data["error"] = job["error"]
-    return f"id: {seq}\nevent: progress\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+    return sse("progress", data, seq)
 
 
 @router.get("/{job_id}/events",

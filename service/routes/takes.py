@@ -15,7 +15,7 @@ from starlette.concurrency import run_in_threadpool
 from service import takes as T
 from service.jobs import ProblemError, dumps
 from service.models import TERMINAL, Problem
-from service.routes.common import PROBLEMS, authorize, is_json, manager_of, store_of
+from service.routes.common import PROBLEMS, authorize, is_json, manager_of, sse, store_of
 from service.routes.jobs import MAX_PARTS, MAX_TEXT_PART, _parse_json, _parse_multipart, job_view
 
 router = APIRouter(prefix="/v1/takes", tags=["takes"], dependencies=[Depends(authorize)],
@@ -196,10 +196,6 @@ EVENTS_POLL_S = 0.5  # a take's state is rebuilt from its frames: as often as GE
 EVENTS_HEARTBEAT_S = 15.0
 
 
-def _sse(event: str, data: dict, seq: int) -> str:
-    return f"id: {seq}\nevent: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
-
-
 @router.get("/{take_id}/events",
             responses={200: {"content": {"text/event-stream": {}},
                              "description": "`event: take` (frame_count, counts, done, "
@@ -224,14 +220,14 @@ async def take_events(request: Request, take_id: str,
                 if fr["status"] in TERMINAL and fr["slot"] not in ended:
                     ended.add(fr["slot"])
                     seq += 1
-                    yield _sse("frame", {"slot": fr["slot"], "job_id": fr["job_id"],
+                    yield sse("frame", {"slot": fr["slot"], "job_id": fr["job_id"],
                                          "status": fr["status"]}, seq)
             view = T.take_view(take, frames)
             summary = {"id": take_id, "frame_count": view["frame_count"], "counts": view["counts"],
                        "done": view["done"], "segment_lengths": view["segment_lengths"]["status"]}
             if summary != last:
                 last, seq, beat = summary, seq + 1, time.monotonic()
-                yield _sse("take", summary, seq)
+                yield sse("take", summary, seq)
             if (until_done and summary["done"] and summary["frame_count"]) \
                     or time.monotonic() > deadline or await request.is_disconnected():
                 return
