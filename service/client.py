@@ -228,6 +228,27 @@ class _Core:
             query["out_units"] = out_units
         return query
 
+    @staticmethod
+    def sse_event(fields: dict[str, str]) -> dict[str, Any] | None:
+        """One parsed Server-Sent Event (``event``, ``id``, ``data`` as JSON), None if empty."""
+        if "data" not in fields:
+            return None
+        try:
+            data: Any = json.loads(fields["data"])
+        except ValueError:
+            data = fields["data"]
+        return {"event": fields.get("event", "message"), "id": fields.get("id"), "data": data}
+
+    @staticmethod
+    def sse_line(line: str, fields: dict[str, str]) -> bool:
+        """Add one line of a stream to ``fields``; True when it ends an event (a blank line)."""
+        if line == "":
+            return True
+        if not line.startswith(":"):  # ':' starts a comment (keep-alive)
+            key, _, value = line.partition(":")
+            fields[key] = value[1:] if value.startswith(" ") else value
+        return False
+
     def delay(self, attempt: int, response: httpx.Response | None) -> float:
         """Full-jitter exponential backoff, never shorter than the server's Retry-After."""
         cap = min(self.max_backoff, self.backoff * 2 ** attempt)
@@ -455,6 +476,38 @@ class Client(_Base):
 
 
 
+    # ---- Server-Sent Events
+    def _events(self, path: str, params: dict, timeout: float | None) -> Any:
+        c = self._core
+        read = None if timeout is None else timeout + 30.0
+        with self._http.stream("GET", path, params=params,
+                               timeout=httpx.Timeout(c.timeout, read=read)) as r:
+            if r.status_code >= 400:
+                r.read()
+                c.raise_for(r)
+            fields: dict[str, str] = {}
+            for line in r.iter_lines():
+                if c.sse_line(line, fields):
+                    event = c.sse_event(fields)
+                    fields = {}
+                    if event is not None:
+                        yield event
+
+    def job_events(self, job_id: str, timeout: float | None = None) -> Any:
+        """Iterate a job's progress events (``{"event", "id", "data"}``) until it ends."""
+        params = {} if timeout is None else {"timeout": timeout}
+        yield from self._events(f"/v1/jobs/{job_id}/events", params, timeout)
+
+    def take_events(self, take_id: str, until_done: bool = True,
+                    timeout: float | None = None) -> Any:
+        """Iterate a take's events: ``take`` summaries and each ``frame`` as it ends."""
+        params: dict[str, Any] = {"until_done": str(until_done).lower()}
+        if timeout is not None:
+            params["timeout"] = timeout
+        yield from self._events(f"/v1/takes/{take_id}/events", params, timeout)
+
+
+
 class AsyncClient(_Base):
     """Asynchronous twin of :class:`Client` (same methods, awaitable)."""
 
@@ -612,3 +665,33 @@ class AsyncClient(_Base):
 
     async def delete_take(self, take_id: str) -> None:
         await self._request("DELETE", f"/v1/takes/{take_id}")
+
+
+    async def _events(self, path: str, params: dict, timeout: float | None) -> Any:
+        c = self._core
+        read = None if timeout is None else timeout + 30.0
+        async with self._http.stream("GET", path, params=params,
+                                     timeout=httpx.Timeout(c.timeout, read=read)) as r:
+            if r.status_code >= 400:
+                await r.aread()
+                c.raise_for(r)
+            fields: dict[str, str] = {}
+            async for line in r.aiter_lines():
+                if c.sse_line(line, fields):
+                    event = c.sse_event(fields)
+                    fields = {}
+                    if event is not None:
+                        yield event
+
+    async def job_events(self, job_id: str, timeout: float | None = None) -> Any:
+        params = {} if timeout is None else {"timeout": timeout}
+        async for event in self._events(f"/v1/jobs/{job_id}/events", params, timeout):
+            yield event
+
+    async def take_events(self, take_id: str, until_done: bool = True,
+                          timeout: float | None = None) -> Any:
+        params: dict[str, Any] = {"until_done": str(until_done).lower()}
+        if timeout is not None:
+            params["timeout"] = timeout
+        async for event in self._events(f"/v1/takes/{take_id}/events", params, timeout):
+            yield event

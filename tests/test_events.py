@@ -61,3 +61,26 @@ def test_events_of_an_unknown_job_are_a_problem(http):
     r, events = read_events(http, "job_nope")
     assert r.status_code == 404 and r.headers["content-type"].startswith("application/problem+json")
     assert events == []
+
+
+def test_sdk_iterates_job_events_sync_and_async(fake_server, http, rig, pngs):
+    import asyncio
+
+    from service.client import AsyncClient, Client, NotFound
+
+    job = submit(http, rig, pngs, sleep=0.8, steps=4)
+    with Client(fake_server.url) as hs:
+        events = list(hs.job_events(job["id"]))
+        assert events and all(e["event"] == "progress" for e in events)
+        assert events[-1]["data"]["status"] == "succeeded"
+        assert [int(e["id"]) for e in events] == list(range(1, len(events) + 1))
+        with pytest.raises(NotFound):
+            list(hs.job_events("job_nope"))
+
+    async def run() -> list[dict]:
+        async with AsyncClient(fake_server.url) as ahs:
+            other = submit(http, rig, pngs, fail="pipeline")
+            return [e async for e in ahs.job_events(other["id"], timeout=30)]
+
+    got = asyncio.run(run())
+    assert got[-1]["data"]["status"] == "failed" and "error" in got[-1]["data"]

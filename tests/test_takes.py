@@ -369,3 +369,17 @@ def test_take_events_stream_frames_as_they_end(http, rig, pngs):
     r, events = read_sse(http, f"/v1/takes/{tid}/events?timeout=0.6", timeout=30)  # replay, then time out
     assert len([e for e in events if e["event"] == "frame"]) == 3 and events[-1]["event"] == "take"
     assert read_sse(http, "/v1/takes/take_nope/events")[0].status_code == 404
+
+
+def test_sdk_iterates_take_events(server, rig, pngs):
+    from service.client import Client
+
+    with Client(server.url) as hs:
+        take = hs.create_take(rig=rig, fps=FPS)
+        for i in range(2):
+            hs.add_frame(take.id, silhouettes=pngs, index=i,
+                         params={"take_fake": {"t": i / FPS, "sleep": 0.3}})
+        events = list(hs.take_events(take.id, until_done=True, timeout=30))
+    frames = [e["data"] for e in events if e["event"] == "frame"]
+    assert sorted(f["slot"] for f in frames) == [0, 1]
+    assert events[-1]["event"] == "take" and events[-1]["data"]["done"]
