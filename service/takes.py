@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 
 from service.jobs import ProblemError, invalid
 from service.models import TERMINAL
@@ -298,20 +299,43 @@ def _joints_of(store: Any, job_id: str) -> dict | None:
     return joints if isinstance(joints, dict) else None
 
 
+def _loads(text: str) -> Any:
+    """JSON of cached joints: orjson (5x the json module: most of a long take's read), json for
+    what orjson refuses (a NaN written by an older version)."""
+    try:
+        return orjson.loads(text)
+    except orjson.JSONDecodeError:
+        return json.loads(text)
+
+
+class _Frame(dict):
+    """A frame's state whose ``joints`` are parsed from their cached JSON on first use: a take's
+    view and its event stream never look at them, and parsing 15 joints a frame was most of
+    a long take's read (``bench/takes.py``)."""
+
+    def __missing__(self, key: str) -> Any:
+        if key != "joints":
+            raise KeyError(key)
+        text = self.get("joints_json")
+        self["joints"] = value = _loads(text) if text else None
+        return value
+
+
 def frame_states(takes: TakeStore, store: Any, take: dict) -> list[dict]:
-    """Each frame with its job's status; succeeded frames' joints are cached on first sight."""
+    """Each frame with its job's status; succeeded frames' joints are cached on first sight
+    (``fr["joints"]``, parsed when first asked for)."""
     out = []
     frames = takes.frames(take["id"])
     jobs = store.get_jobs([fr["job_id"] for fr in frames])  # one read, not one per frame
     for fr in frames:
         job = jobs.get(fr["job_id"]) or {"status": "failed", "stage": "done", "progress": 0.0,
                                          "error": {"detail": "job not found"}}
-        joints = json.loads(fr["joints"]) if fr["joints"] else None
-        if joints is None and job["status"] == "succeeded":
-            joints = _joints_of(store, fr["job_id"]) or {}
-            takes.set_joints(take["id"], fr["slot"], joints)
-        out.append({**fr, "joints": joints, "status": job["status"], "stage": job["stage"],
-                    "progress": job["progress"], "error": job.get("error")})
+        state = _Frame(fr, joints_json=fr.pop("joints"), status=job["status"],
+                       stage=job["stage"], progress=job["progress"], error=job.get("error"))
+        if not state["joints_json"] and job["status"] == "succeeded":
+            state["joints"] = _joints_of(store, fr["job_id"]) or {}
+            takes.set_joints(take["id"], fr["slot"], state["joints"])
+        out.append(state)
     return out
 
 

@@ -383,3 +383,15 @@ def test_sdk_iterates_take_events(server, rig, pngs):
     frames = [e["data"] for e in events if e["event"] == "frame"]
     assert sorted(f["slot"] for f in frames) == [0, 1]
     assert events[-1]["event"] == "take" and events[-1]["data"]["done"]
+
+
+def test_frame_joints_are_parsed_only_when_asked_for():
+    from service.takes import _Frame
+
+    fr = _Frame(slot=3, joints_json='{"torso": [1.0, 2.0, 3.0]}')
+    assert "joints" not in fr  # nothing parsed yet
+    assert fr["joints"] == {"torso": [1.0, 2.0, 3.0]} and "joints" in fr  # parsed once, kept
+    assert _Frame(slot=4, joints_json=None)["joints"] is None
+    assert _Frame(slot=5, joints_json='{"a": [NaN, 0, 0]}')["joints"]["a"][1] == 0  # json fallback
+    with pytest.raises(KeyError):
+        _Frame(slot=6)["status"]
