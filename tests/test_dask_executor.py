@@ -124,6 +124,27 @@ def test_executor_connects_by_address_as_the_service_does(client, events):
     assert ex.client.status == "closed" and client.status == "running"
 
 
+def test_a_failed_handshake_is_tried_again(client, events, monkeypatch):
+    import distributed
+
+    real, calls = distributed.Client, []
+
+    def flaky(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:  # as distributed's handshake assert did once under load
+            raise AssertionError()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(distributed, "Client", flaky)
+    ex = DaskExecutor(client.scheduler.address, job_fn=FAKE, warm=False, connect_timeout_s=30)
+    ex.start(events)
+    try:
+        assert len(calls) == 2
+        assert ex.submit("job_retry", _payload()).result(timeout=30)["ok"]
+    finally:
+        ex.shutdown()
+
+
 def test_job_errors_come_back_as_outcomes(client, events):
     ex = _executor(client, events)
     try:

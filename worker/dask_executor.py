@@ -237,11 +237,21 @@ class DaskExecutor:
 
         self._on_progress = on_progress
         t0 = time.perf_counter()
-        if self._client is None:
-            # direct_to_workers: results come from the worker, not relayed by the scheduler.
-            self._client = Client(self.address, timeout=self.connect_timeout_s,
-                                  set_as_default=False, direct_to_workers=True)
-        self._client.wait_for_workers(1, timeout=self.connect_timeout_s)
+        deadline = time.monotonic() + self.connect_timeout_s
+        while self._client is None:
+            try:
+                # direct_to_workers: results come from the worker, not relayed by the scheduler.
+                self._client = Client(self.address, timeout=self.connect_timeout_s,
+                                      set_as_default=False, direct_to_workers=True)
+            except (OSError, TimeoutError, AssertionError) as exc:
+                # AssertionError: distributed's own check of the scheduler's handshake reply
+                # failed once in our test runs with the scheduler busy; a second try connected.
+                if time.monotonic() + 1.0 > deadline:
+                    raise
+                log.warning("connecting to the Dask scheduler %s failed (%s: %s); trying again",
+                            self.address, type(exc).__name__, exc)
+                time.sleep(1.0)
+        self._client.wait_for_workers(1, timeout=max(1.0, deadline - time.monotonic()))
         self._client.subscribe_topic(TOPIC, self._forward)
         self._client.register_plugin(WarmUp(self.job_fn, self.warm), name=WarmUp.name)
         self._executor = self._client.get_executor(pure=False)
