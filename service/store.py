@@ -317,17 +317,8 @@ class Store:
                 raise IdempotencyConflict(existing)
         job_id = new_id("job")
         index = [[name, len(data)] for name, data in pngs.items()]
-        tmp = self.inputs_dir / f".tmp-{job_id}.bin"
-        try:
-            with open(tmp, "wb") as f:
-                f.write(b"".join([*pngs.values(), volume or b""]))
-            os.replace(tmp, self._inputs_file(job_id))
-        except OSError as exc:
-            with contextlib.suppress(OSError):
-                tmp.unlink(missing_ok=True)
-            reason = f"cannot write the job's inputs: {_storage_reason(exc)}"
-            self.mark_storage_error(reason)
-            raise StorageError(reason) from None
+        self._write_file(self._inputs_file(job_id), b"".join([*pngs.values(), volume or b""]),
+                         "the job's inputs")
         try:
             self._x(
                 "INSERT INTO jobs (id, kind, status, stage, progress, created_at, rig, params, "
@@ -348,6 +339,20 @@ class Store:
                 self.mark_storage_error(exc.reason)
             raise
         return self.get_job(job_id)  # type: ignore[return-value]
+
+    def _write_file(self, path: Path, data: bytes, what: str) -> None:
+        """``data`` to ``path`` whole or not at all (a ``.tmp-`` file renamed into place);
+        :class:`StorageError` saying ``what`` failed (the store is marked for readiness)."""
+        tmp = path.with_name(f".tmp-{path.name}")
+        try:
+            tmp.write_bytes(data)
+            os.replace(tmp, path)
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
+            reason = f"cannot write {what}: {_storage_reason(exc)}"
+            self.mark_storage_error(reason)
+            raise StorageError(reason) from None
 
     def job_by_key(self, key: str) -> dict[str, Any] | None:
         rows = self._q("SELECT id, request_hash FROM jobs WHERE idempotency_key = ?", (key,))
@@ -452,16 +457,7 @@ class Store:
                    error: dict | None = None, volume: bytes | None = None, **fields: Any) -> bool:
         """Move an active job to a terminal status (result body is JSON text); False if it was not active."""
         if volume is not None:
-            tmp = self.volumes_dir / f".tmp-{job_id}.npz"
-            try:
-                tmp.write_bytes(volume)
-                os.replace(tmp, self.volumes_dir / f"{job_id}.npz")
-            except OSError as exc:
-                with contextlib.suppress(OSError):
-                    tmp.unlink(missing_ok=True)
-                reason = f"cannot write the volume: {_storage_reason(exc)}"
-                self.mark_storage_error(reason)
-                raise StorageError(reason) from None
+            self._write_file(self.volume_path(job_id), volume, "the volume")
 
         def update(db: sqlite3.Connection) -> bool:
             ok = db.execute(
