@@ -75,9 +75,10 @@ def test_a_job_error_is_an_outcome_not_a_broken_pool(pool):
 
 
 def test_worker_death_breaks_the_pool_then_rebuild(pool):
-    first = pool.submit("job_ok", payload()).result(timeout=30)["worker"]
+    slow = pool.submit("job_ok", payload(sleep=0.5))  # holds the worker: the next two wait
     crash = pool.submit("job_crash", payload(crash=True))
     queued = pool.submit("job_queued", payload())
+    first = slow.result(timeout=30)["worker"]
     for f in (crash, queued):
         with pytest.raises(BrokenProcessPool):
             f.result(timeout=30)
