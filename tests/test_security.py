@@ -194,8 +194,9 @@ def test_tenants_are_served_in_turn_not_in_arrival_order(tmp_path):
     """A burst from one tenant does not hold another's frames back behind all of it."""
     with make_client(tmp_path, api_keys=f"{KEY_A}, {KEY_B}") as c:
         ready(c)
-        a = [submit(c, KEY_A, fake={"sleep": 0.15}).json()["id"] for _ in range(6)]
-        b = [submit(c, KEY_B, fake={"sleep": 0.15}).json()["id"] for _ in range(2)]
+        # each job takes 0.3 s, far longer than submitting all eight
+        a = [submit(c, KEY_A, fake={"sleep": 0.3}).json()["id"] for _ in range(6)]
+        b = [submit(c, KEY_B, fake={"sleep": 0.3}).json()["id"] for _ in range(2)]
         done = {j: wait(c, KEY_A, j) for j in a} | {j: wait(c, KEY_B, j) for j in b}
         assert all(v["status"] == "succeeded" for v in done.values())
         order = sorted(done, key=lambda j: done[j]["started_at"])

@@ -34,14 +34,14 @@ def test_submit_path_storage_check_never_waits_for_a_probe(tmp_path, monkeypatch
 
     def slow_probe(min_free):
         calls.append(min_free)
-        time.sleep(0.3)
+        time.sleep(1.0)
         return "disk full (fake)"
 
     monkeypatch.setattr(store, "_probe", slow_probe)
     time.sleep(0.05)
     t0 = time.monotonic()
     assert store.storage_problem(7, max_age_s=0.01, block=False) is None  # last finding
-    assert time.monotonic() - t0 < 0.1  # did not wait for the probe
+    assert time.monotonic() - t0 < 0.5  # did not wait for the 1 s probe
     deadline = time.monotonic() + 5
     while store.storage_problem(7, max_age_s=10, block=False) is None:
         assert time.monotonic() < deadline
