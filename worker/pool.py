@@ -20,6 +20,7 @@ thread caps set before a worker starts take effect before numpy/numba load.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import logging
@@ -329,6 +330,7 @@ class ProcessExecutor(_CancelFiles):
         self._slots: list[_Slot] = []
         self._pending: list[tuple[str, dict, Future]] = []  # beyond capacity (direct users)
         self._reader: threading.Thread | None = None
+        self._wake: Any = None
         self._procs: dict[int, Any] = {}
 
     # ---- lifecycle
@@ -391,38 +393,49 @@ class ProcessExecutor(_CancelFiles):
             self._procs = {s.proc.pid: s.proc for s in slots}
             self._broken = False
             self.ready = True
-        self._reader = threading.Thread(target=self._read, args=(slots,),
+        # The reader is stopped (woken through this pipe, then joined) before its connections
+        # are closed: a read on a closed one could otherwise land on a reused descriptor.
+        wake_r, self._wake = ctx.Pipe(duplex=False)
+        self._reader = threading.Thread(target=self._read, args=(slots, wake_r),
                                         name="hullskel-pool-reader", daemon=True)
         self._reader.start()
         log.info("process pool ready: %d workers %s in %.1f s", self.capacity,
                  sorted(s.name for s in slots), time.perf_counter() - t0)
 
     # ---- the reader thread: progress, outcomes, deaths
-    def _read(self, slots: list[_Slot]) -> None:
+    def _read(self, slots: list[_Slot], wake: Any) -> None:
         from multiprocessing.connection import wait
 
         by_conn = {s.conn: s for s in slots}
         by_sentinel = {s.proc.sentinel: s for s in slots}
-        while not self._closed:
-            with self._lock:
-                if self._slots is not slots:
-                    return  # this generation was replaced
-            try:
-                ready = wait([*by_conn, *by_sentinel], timeout=1.0)
-            except OSError:  # handles closed under us by shutdown/rebuild
-                return
-            dead = None
-            for obj in ready:
-                slot = by_conn.get(obj)
-                if slot is None:  # a sentinel: the process ended
-                    dead = by_sentinel[obj]
-                    continue
-                if not self._take(slot):
-                    dead = slot
-            if dead is not None:
-                self._take_all(dead)  # what it said before it died (its 'started' event)
-                self._break(dead)
-                return
+        try:
+            while not self._closed:
+                with self._lock:
+                    if self._slots is not slots:
+                        return  # this generation was replaced
+                ready = wait([*by_conn, *by_sentinel, wake], timeout=1.0)
+                if wake in ready:  # shutdown or rebuild: stop before the pipes close
+                    return
+                if self._handle(ready, by_conn, by_sentinel):
+                    return
+        finally:
+            wake.close()
+
+    def _handle(self, ready: list, by_conn: dict, by_sentinel: dict) -> bool:
+        """Take what ``ready`` holds; True once a worker died (the pool is then broken)."""
+        dead = None
+        for obj in ready:
+            slot = by_conn.get(obj)
+            if slot is None:  # a sentinel: the process ended
+                dead = by_sentinel[obj]
+                continue
+            if not self._take(slot):
+                dead = slot
+        if dead is not None:
+            self._take_all(dead)  # what it said before it died (its 'started' event)
+            self._break(dead)
+            return True
+        return False
 
     def _take(self, slot: _Slot) -> bool:
         """Handle one message of ``slot``; False when its pipe is closed (the worker died)."""
@@ -523,11 +536,23 @@ class ProcessExecutor(_CancelFiles):
             return None
         return None if proc is None else proc.exitcode
 
+    def _stop_reader(self) -> None:
+        reader, wake = self._reader, getattr(self, "_wake", None)
+        if reader is not None and reader is not threading.current_thread():
+            if wake is not None:
+                with contextlib.suppress(OSError, ValueError):
+                    wake.send(None)
+            reader.join(timeout=10)
+        if wake is not None:
+            wake.close()
+        self._reader = self._wake = None
+
     def rebuild(self) -> None:
         """Replace a broken pool with a fresh, warmed one (blocking)."""
         with self._lock:
             old, self._slots = self._slots, []
             self.ready = False
+        self._stop_reader()
         self._stop_slots(old)
         self.restarts += 1
         if not self._closed:
@@ -553,6 +578,7 @@ class ProcessExecutor(_CancelFiles):
             futures = [s.job[1] for s in slots if s.job is not None]
             futures += [f for _, _, f in self._pending]
             self._pending = []
+        self._stop_reader()
         self._stop_slots(slots)
         for f in futures:
             if not f.done():
