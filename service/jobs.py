@@ -200,6 +200,7 @@ def check_png(data: bytes, width: int, height: int, loc: list) -> str | None:
     RGB, RGBA (8/16-bit); nonzero in any colour channel is foreground, alpha is ignored.
     """
     from worker.pipeline import png_header
+    from worker.png import PngStructureError, read_chunks
 
     if not data:
         return "empty file (0 bytes), not a PNG image"
@@ -219,29 +220,11 @@ def check_png(data: bytes, width: int, height: int, loc: list) -> str | None:
     if decoded > MAX_DECODED_BYTES:
         return (f"image would decode to {decoded / 2**20:.0f} MiB, more than "
                 f"{MAX_DECODED_BYTES // 2**20} MiB; send an 8-bit grey or 1-bit PNG")
-    return _png_chunks_problem(data)
-
-
-def _png_chunks_problem(data: bytes) -> str | None:
-    import struct
-    import zlib
-
-    pos, idat, n = 8, False, len(data)
-    while pos + 12 <= n:
-        length = struct.unpack_from(">I", data, pos)[0]
-        ctype = data[pos + 4:pos + 8]
-        end = pos + 12 + length
-        if length > 2**31 - 1 or end > n:
-            return f"PNG is truncated (chunk {ctype.decode('latin-1')!r} runs past the end)"
-        crc = struct.unpack_from(">I", data, end - 4)[0]
-        if zlib.crc32(data[pos + 4:end - 4]) != crc:
-            return f"PNG is corrupt (bad checksum in chunk {ctype.decode('latin-1')!r})"
-        if ctype == b"IDAT":
-            idat = True
-        elif ctype == b"IEND":
-            return None if idat else "PNG has no image data (no IDAT chunk)"
-        pos = end
-    return "PNG is truncated (no IEND chunk)"
+    try:
+        read_chunks(data)
+    except PngStructureError as exc:
+        return str(exc)
+    return None
 
 
 def request_hash(kind: str, rig: dict | None, rig_id: str | None, params: dict,

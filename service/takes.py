@@ -373,8 +373,9 @@ def _time(take: dict, fr: dict) -> float:
     return fr["timestamp"] if fr["timestamp"] is not None else fr["slot"] / take["fps"]
 
 
-def take_view(take: dict, frames: list[dict]) -> dict:
-    tid = take["id"]
+def take_summary(take: dict, frames: list[dict]) -> dict:
+    """Frame count, status counts, done, and the segment-length status (what the take's event
+    stream compares between polls, without building every frame's view)."""
     counts = dict.fromkeys(("queued", "running", "succeeded", "failed", "cancelled"), 0)
     for fr in frames:
         counts[fr["status"]] = counts.get(fr["status"], 0) + 1
@@ -385,6 +386,14 @@ def take_view(take: dict, frames: list[dict]) -> dict:
         status = "held"
     else:
         status = "estimating" if take["hold_after"] > 0 else "off"
+    return {"id": take["id"], "frame_count": len(frames), "counts": counts,
+            "done": all(fr["status"] in TERMINAL for fr in frames), "segment_lengths": status}
+
+
+def take_view(take: dict, frames: list[dict]) -> dict:
+    tid = take["id"]
+    summary = take_summary(take, frames)
+    counts, status = summary["counts"], summary["segment_lengths"]
     return {
         "id": tid, "rig_id": take["rig_id"], "params": take["params"], "fps": take["fps"],
         "filter": take["filter"], "left_right": "consistent across frames",
@@ -394,8 +403,7 @@ def take_view(take: dict, frames: list[dict]) -> dict:
             "note": "median lengths of the first good frames, passed to later frames' jobs as "
                     "params.subject.segment_lengths"},
         "created_at": take["created_at"],
-        "frame_count": len(frames), "counts": counts,
-        "done": all(fr["status"] in TERMINAL for fr in frames),
+        "frame_count": summary["frame_count"], "counts": counts, "done": summary["done"],
         "frames": [{"slot": fr["slot"], "index": fr["frame_index"], "timestamp": fr["timestamp"],
                     "time": _time(take, fr), "job_id": fr["job_id"], "status": fr["status"],
                     "stage": fr["stage"], "progress": fr["progress"],

@@ -48,30 +48,50 @@ def inflate_exact(data: bytes, size: int, use_libdeflate: bool = True) -> bytes 
     return out if len(out) == size else None
 
 
-def _chunks(data: bytes) -> tuple[tuple, list[memoryview]] | None:
-    """(IHDR fields, IDAT payloads) when every chunk up to IEND is whole and its CRC right."""
-    n = len(data)
-    if n < 45 or data[:8] != SIGNATURE:
-        return None
-    view = memoryview(data)
-    pos, ihdr, idat = 8, None, []
+class PngStructureError(ValueError):
+    """A PNG whose chunks are not whole and sound; the message says which and how."""
+
+
+def read_chunks(data: bytes) -> list[tuple[bytes, memoryview]]:
+    """``(type, payload)`` of every chunk after the signature, up to and including IEND.
+
+    Each chunk must be whole and its CRC right, as libpng demands of critical chunks, and
+    there must be image data.  Shared by the service's upload check (a 422 with the reason)
+    and :func:`decode_mask`.  Nothing is decompressed.
+    """
+    n, view = len(data), memoryview(data)
+    pos, chunks = 8, []
     while pos + 12 <= n:
         length, ctype = struct.unpack_from(">I4s", data, pos)
         end = pos + 12 + length
-        if end > n or zlib.crc32(view[pos + 4:end - 4]) != struct.unpack_from(">I", data, end - 4)[0]:
-            return None
-        if ctype == b"IHDR":
-            if length != 13 or ihdr is not None:
-                return None
-            ihdr = struct.unpack_from(">IIBBBBB", data, pos + 8)
-        elif ctype == b"IDAT":
-            idat.append(view[pos + 8:end - 4])
-        elif ctype == b"IEND":
-            return (ihdr, idat) if ihdr is not None and idat else None
-        elif ctype == b"PLTE" or not ctype[0] & 0x20:  # another critical chunk: not ours
-            return None
+        name = ctype.decode("latin-1")
+        if length > 2**31 - 1 or end > n:
+            raise PngStructureError(f"PNG is truncated (chunk {name!r} runs past the end)")
+        if zlib.crc32(view[pos + 4:end - 4]) != struct.unpack_from(">I", data, end - 4)[0]:
+            raise PngStructureError(f"PNG is corrupt (bad checksum in chunk {name!r})")
+        chunks.append((ctype, view[pos + 8:end - 4]))
+        if ctype == b"IEND":
+            if not any(t == b"IDAT" for t, _ in chunks):
+                raise PngStructureError("PNG has no image data (no IDAT chunk)")
+            return chunks
         pos = end
-    return None  # no IEND: truncated
+    raise PngStructureError("PNG is truncated (no IEND chunk)")
+
+
+def _chunks(data: bytes) -> tuple[tuple, list[memoryview]] | None:
+    """(IHDR fields, IDAT payloads) of a sound PNG with no critical chunk we do not handle."""
+    if len(data) < 45 or data[:8] != SIGNATURE:
+        return None
+    try:
+        chunks = read_chunks(data)
+    except PngStructureError:
+        return None
+    ihdr = [p for t, p in chunks if t == b"IHDR"]
+    if len(ihdr) != 1 or len(ihdr[0]) != 13 or chunks[0][0] != b"IHDR":
+        return None
+    if any(t not in (b"IHDR", b"IDAT", b"IEND") and not t[0] & 0x20 for t, _ in chunks):
+        return None  # PLTE or another critical chunk: not ours
+    return struct.unpack(">IIBBBBB", ihdr[0]), [p for t, p in chunks if t == b"IDAT"]
 
 
 def decode_mask(data: bytes, width: int, height: int,

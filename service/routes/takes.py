@@ -222,9 +222,7 @@ async def take_events(request: Request, take_id: str,
                     seq += 1
                     yield sse("frame", {"slot": fr["slot"], "job_id": fr["job_id"],
                                          "status": fr["status"]}, seq)
-            view = T.take_view(take, frames)
-            summary = {"id": take_id, "frame_count": view["frame_count"], "counts": view["counts"],
-                       "done": view["done"], "segment_lengths": view["segment_lengths"]["status"]}
+            summary = T.take_summary(take, frames)
             if summary != last:
                 last, seq, beat = summary, seq + 1, time.monotonic()
                 yield sse("take", summary, seq)
