@@ -6,12 +6,14 @@
     .venv/bin/python bench/accuracy.py --skeleton thinning  # only the 3-D thinning baseline
     .venv/bin/python bench/accuracy.py --noise-parts --skeleton ours  # noise kinds one by one
 
-Each frame is carved from generated silhouettes (fixed seeds), skeletonised by our
-repulsive-force curve skeleton (``hullskel.worker.pipeline.run_frame``) and, as the baseline, by
-3-D thinning (``skimage.morphology.skeletonize``) fed to the same rigid stage. It prints
-MPJPE (mm) per joint and group, the share of frames with all 15 joints, the share with
-left/right right, with and without the true segment lengths, and the rigid stage's
-median time.
+Each frame is rendered (fixed seeds) and run as a job runs it (``ours``:
+``hullskel.worker.pipeline.run_frame``: carve, repulsive-force curve skeleton, rigid stage,
+and with ``--fit`` the body fit, the product's default); the baseline is 3-D thinning
+(``skimage.morphology.skeletonize``) of the same hull fed to the same rigid stage, no fit.
+It prints MPJPE (mm) per joint and group, the share of frames with all 15 joints, the share
+with left/right right, with and without the true segment lengths, the rigid stage's, the
+fit's and the whole frame's median time; ``--json PATH`` writes the per-group figures
+(``tests/test_accuracy_regression.py`` holds the README's quick-subset figures with them).
 
 Body families (``--family``), each reported in its own tables:
 - ``generator``: our own bodies (``hullskel.worker.synthetic.make_capture``), groups below;
@@ -27,6 +29,7 @@ repository and are skipped when it is absent; ``--noise-parts`` runs the generat
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -153,19 +156,26 @@ def _rigid_on(polylines, hull, up, params):
     return r, (time.perf_counter() - t0) * 1e3, None
 
 
-def _fit_on(r, cap, params):
-    """``--fit``: the body fit after the rigid stage on the capture's silhouettes and rig;
-    (rigid with the fitted joints, the fit's ms)."""
-    from hullskel.worker.rigid.fit import fit_body
-    from hullskel.worker.rigid.joints import segment_lengths
+class _Answer:
+    """What the records need of one run: joints, confidence and stage times (ms)."""
 
-    given = (params.get("subject") or {}).get("segment_lengths")
-    f = fit_body(
-        cap.rig, cap.silhouettes, r.joints, r.height, r.segments,
-        segment_lengths(r.height, given), cap.rig.up, r.confidence, scale_free=not given,
-    )  # fmt: skip
-    r.joints, r.confidence = f.joints, f.confidence
-    return r, f.ms
+    def __init__(self, joints: dict, confidence: dict, timings: dict):
+        self.joints = {n: np.asarray(v, float) for n, v in joints.items()}
+        self.confidence = confidence
+        self.timings = timings
+
+
+def _pipeline_on(cap, params: dict):
+    """``ours``: the product's own frame (``pipeline.run_frame``: carve, field, skeleton,
+    rigid stage and, with ``params.fit``, the body fit exactly as a job runs them)."""
+    from hullskel.worker.params import PipelineError
+    from hullskel.worker.pipeline import run_frame
+
+    try:
+        res = run_frame(cap.rig, cap.silhouettes, params)
+    except PipelineError as exc:
+        return None, str(exc)
+    return _Answer(res["joints"], res["confidence"], res["timings_ms"]), None
 
 
 UPRIGHT = ("a_pose", "t_pose", "stand", "walk", "kick")
@@ -375,22 +385,6 @@ def _capture(kw: dict):
     return make_capture(**kw)
 
 
-def _skeletons(hull, which: str):
-    """{name: (polylines, seconds)} for the requested skeleton inputs."""
-    out = {}
-    if which in ("both", "ours"):
-        from hullskel.worker.curve.streamlines import curve_skeleton
-
-        t0 = time.perf_counter()
-        sk = curve_skeleton(hull.occupancy, hull.origin, hull.voxel_size)
-        out["ours"] = (sk.polylines, time.perf_counter() - t0)
-    if which in ("both", "thinning"):
-        t0 = time.perf_counter()
-        pl = thinning_polylines(hull.occupancy, hull.origin, hull.voxel_size)
-        out["thinning"] = (pl, time.perf_counter() - t0)
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -416,6 +410,7 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="instead: each kind of silhouette noise alone, upright frames (generator only)",
     )
+    ap.add_argument("--json", metavar="PATH", help="also write the per-group figures as JSON")
     ap.add_argument(
         "--fill-holes",
         type=int,
@@ -428,10 +423,14 @@ def main(argv: list[str] | None = None) -> int:
     from hullskel.worker.pipeline import carve_stage
 
     carve_params = parse_params({"resolution": args.resolution, "fill_holes": args.fill_holes})
+    frame_params = {"resolution": args.resolution, "fit": bool(args.fit)}
+    if args.fill_holes is not None:
+        frame_params["fill_holes"] = args.fill_holes
 
     # (skeleton, lengths, group, errors|None, lr_ok, ms, error, bias|None, family)
     records = []
-    fit_times: dict[str, list[float]] = {}
+    summary: dict = {}  # --json
+    stage_times: dict[str, list[dict]] = {}  # family -> timings_ms of every "ours" run
     t_start = time.perf_counter()
     families = FAMILIES if args.family == "all" else (args.family,)
     todo: list[tuple[str, str, dict]] = []  # (family, group, capture kwargs)
@@ -452,28 +451,35 @@ def main(argv: list[str] | None = None) -> int:
             todo += [(fam, g, kw) for g, kw in fr]
     for fam, group, kw in todo:
         cap = _capture(kw)
-        try:
-            hull = carve_stage(cap.rig, cap.silhouettes, carve_params)
-        except PipelineError as exc:
-            for sk in ("ours", "thinning"):
-                for given in (False, True):
-                    records.append(
-                        (sk, given, group, None, False, math.nan, f"carve: {exc}", None, fam)
-                    )
-            continue
         truth = cap.joints
-        for sk, (pl, _) in _skeletons(hull, args.skeleton).items():
+        hull = None
+        for sk in ("ours", "thinning"):
+            if args.skeleton not in ("both", sk):
+                continue
+            if sk == "thinning" and hull is None:
+                try:
+                    hull = carve_stage(cap.rig, cap.silhouettes, carve_params)
+                except PipelineError as exc:
+                    for given in (False, True):
+                        records.append(
+                            (sk, given, group, None, False, math.nan, f"carve: {exc}", None, fam)
+                        )
+                    continue
             for given in (False, True):
-                params = (
+                params: dict = (
                     {"subject": {"segment_lengths": cap.truth["segment_lengths"]}} if given else {}
                 )
-                r, ms, err = _rigid_on(pl, hull, cap.rig.up, params)
+                if sk == "ours":
+                    r, err = _pipeline_on(cap, {**frame_params, **params})
+                    ms = r.timings.get("rigid", math.nan) if r is not None else math.nan
+                    if r is not None:
+                        stage_times.setdefault(fam, []).append(r.timings)
+                else:  # the baseline: 3-D thinning fed to the same rigid stage, no fit
+                    pl = thinning_polylines(hull.occupancy, hull.origin, hull.voxel_size)
+                    r, ms, err = _rigid_on(pl, hull, cap.rig.up, params)
                 if r is None:
                     records.append((sk, given, group, None, False, ms, err, None, fam))
                     continue
-                if args.fit:
-                    r, fit_ms = _fit_on(r, cap, params)
-                    fit_times.setdefault(fam, []).append(fit_ms)
                 e = mpjpe(r.joints, truth)
                 ok = left_right_ok(r.joints, truth)
                 bias = body_bias(r.joints, truth, cap.rig.up)
@@ -491,15 +497,64 @@ def main(argv: list[str] | None = None) -> int:
         if fr:
             _report(fr, fam)
             _report_bias(fr, fam)
-        if fit_times.get(fam):
-            ft = fit_times[fam]
-            print(f"fit [family: {fam}]: median {np.median(ft):.1f} ms, max {np.max(ft):.1f} ms")
+        ts = stage_times.get(fam)
+        if ts:
+            fit = [t["fit"] for t in ts if "fit" in t]
+            total = [t["total"] for t in ts]
+            if fit:
+                print(
+                    f"fit [family: {fam}]: median {np.median(fit):.1f} ms, max {np.max(fit):.1f} ms"
+                )
+            print(
+                f"whole frame [family: {fam}] (carve to joints, in-process): median "
+                f"{np.median(total):.1f} ms, p90 {np.percentile(total, 90):.1f} ms over "
+                f"{len(total)} runs"
+            )
+        if args.json:
+            summary[fam] = _summary(fr)
     counts = ", ".join(f"{f} {sum(t[0] == f for t in todo)}" for f in families)
     print(
         f"\n[{len(todo)} frames ({args.split} split: {counts}), resolution {args.resolution}, "
         f"{time.perf_counter() - t_start:.0f} s]"
     )
+    if args.json:
+        summary["_meta"] = {
+            "split": args.split, "quick": bool(args.quick), "fit": bool(args.fit),
+            "resolution": args.resolution, "frames": len(todo),
+        }  # fmt: skip
+        Path(args.json).write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
     return 0
+
+
+def _summary(records) -> dict:
+    """``--json``: per group MPJPE (mm, ours, estimated and given lengths), left/right share
+    and frames; and the largest per-joint bias on the upright groups."""
+    out: dict = {"groups": {}}
+    for g in sorted({r[2] for r in records}, key=GROUPS.index):
+        gr = [r for r in records if r[0] == "ours" and r[2] == g]
+        if not gr:
+            continue
+        cell: dict = {"frames": sum(1 for r in gr if not r[1])}
+        for given in (False, True):
+            ok = [r for r in gr if r[1] == given and r[3] is not None]
+            key = "given" if given else "est"
+            cell[key] = (
+                round(float(np.mean([np.mean(list(r[3].values())) for r in ok])), 2) if ok else None
+            )
+            if not given:
+                cell["lr"] = round(float(np.mean([r[4] for r in gr if not r[1]])), 3)
+                cell["all15"] = round(len(ok) / max(cell["frames"], 1), 3)
+        out["groups"][g] = cell
+    up = [
+        r
+        for r in records
+        if r[0] == "ours" and not r[1] and r[7] is not None and r[2] not in ("mocap", "hard")
+    ]
+    if up:
+        out["largest_bias"] = round(
+            max(float(np.abs(np.mean([r[7][n] for r in up], axis=0)).max()) for n in JOINT_NAMES), 2
+        )
+    return out
 
 
 def _report(records, family: str = "generator") -> None:
