@@ -30,9 +30,6 @@ class PipelineError(Exception):
         self.loc = loc or []
         super().__init__(f"{step}: {detail}")
 
-    def to_problem(self) -> dict[str, Any]:
-        return {"step": self.step, "detail": self.detail, "loc": self.loc}
-
 
 class InputError(PipelineError):
     """The input itself is invalid (the service answers 422 before queueing)."""

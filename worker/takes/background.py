@@ -25,7 +25,7 @@ volume (a world box) into a camera, outside which nothing can be the subject.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -69,9 +69,6 @@ class SegmentParams:
     blur_px: int = 5
     space: str = "shadow"
     shadow_range: tuple[float, float] = (0.4, 1.2)
-
-    def with_(self, **kw: Any) -> SegmentParams:
-        return replace(self, **kw)
 
 
 def _check_image(img: np.ndarray, what: str) -> np.ndarray:
