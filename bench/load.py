@@ -2,12 +2,18 @@
 
     .venv/bin/python bench/load.py [--clients 8] [--duration 60] [--soak 300]
                                    [--job pipeline|noop] [--workers 2] [--tenants 2]
+                                   [--distinct 600] [--capture DIR (one frame, repeated)]
 
 Starts ``hullskel serve`` on 127.0.0.1 (a free port, a temporary data dir; nothing else
 is reachable), with one API key per tenant, so the run also exercises auth and tenancy.
-Each client registers its tenant's rig once, then loops until the deadline: submit one
-frame (multipart, ``rig_id`` + the sample capture's PNGs), poll ``GET /v1/jobs/{id}``
-every ``--poll`` s until the job ends.  A 429 is the queue saying "later": counted apart,
+Every frame is distinct and sent once (``--distinct`` of them: a DeepMimic walk at 60 fps
+on one random subject and then random subjects and poses, ``bench/throughput.py``'s
+``frames_on_disk``, rendered once into ``--frames-dir`` before the clock starts). The
+clients loop until the deadline or until the frames run out, whichever comes first (the
+report says which): take the next frame, submit it (multipart, its own ``rig`` + its PNGs),
+poll ``GET /v1/jobs/{id}`` every ``--poll`` s until the job ends.  ``--capture DIR`` is the
+older mode: that one capture repeated, its rig registered once per tenant (``rig_id``); it
+hits every cache and the report says ``repeated: true``.  A 429 is the queue saying "later": counted apart,
 honoured (``Retry-After``, capped at 2 s), not an error.  Everything else that is not a
 2xx, a transport error or a job that did not succeed is an error.
 
@@ -37,6 +43,9 @@ sys.path.insert(0, str(ROOT))
 import httpx  # noqa: E402
 from hullskel.service.client import read_capture  # noqa: E402
 from hullskel.service.demo import LocalServer  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "bench"))
+from throughput import frames_on_disk  # noqa: E402
 
 JOB_FNS = {
     "pipeline": "hullskel.worker.pipeline:run_job",
@@ -134,31 +143,57 @@ class Stats:
         self.errors[what] = self.errors.get(what, 0) + 1
 
 
+class Frames:
+    """The frames the clients share: each distinct frame handed out once, or (``repeat``)
+    one capture for ever."""
+
+    def __init__(self, frames: list[tuple[dict, dict]], repeat: bool):
+        self.frames, self.repeat, self.next = frames, repeat, 0
+        self.ran_out_s: float | None = None
+
+    def take(self, t0: float) -> tuple[dict, dict] | None:
+        if self.repeat:
+            return self.frames[0]
+        if self.next >= len(self.frames):
+            if self.ran_out_s is None:
+                self.ran_out_s = round(time.monotonic() - t0, 1)
+            return None
+        self.next += 1
+        return self.frames[self.next - 1]
+
+
 async def client_loop(
     url: str,
     key: str,
-    rig_id: str,
-    pngs: dict[str, bytes],
+    rig_id: str | None,
+    frames: Frames,
     params: dict,
+    t0: float,
     deadline: float,
     poll_s: float,
     stats: Stats,
 ) -> None:
-    files = [("silhouette", (f"{n}.png", b, "image/png")) for n, b in pngs.items()]
-    data = {"rig_id": rig_id, "params": json.dumps(params)}
     headers = {"Authorization": f"Bearer {key}"}
     async with httpx.AsyncClient(base_url=url, headers=headers, timeout=60) as http:
         while time.monotonic() < deadline:
-            t0 = time.perf_counter()
+            frame = frames.take(t0)
+            if frame is None:
+                break
+            rig, pngs = frame
+            files = [("silhouette", (f"{n}.png", b, "image/png")) for n, b in pngs.items()]
+            data = {"params": json.dumps(params)}
+            data.update({"rig_id": rig_id} if rig_id else {"rig": json.dumps(rig)})
+            t1 = time.perf_counter()
             try:
                 r = await http.post("/v1/jobs", data=data, files=files)
             except httpx.HTTPError as exc:
                 stats.error(f"submit {type(exc).__name__}")
                 await asyncio.sleep(0.5)
                 continue
-            stats.submit_ms.append((time.perf_counter() - t0) * 1e3)
+            stats.submit_ms.append((time.perf_counter() - t1) * 1e3)
             if r.status_code == 429:
                 stats.rejected_429 += 1
+                frames.frames.append(frame)  # not processed: it goes back in the pool
                 await asyncio.sleep(min(2.0, float(r.headers.get("retry-after", "1"))))
                 continue
             if r.status_code != 202:
@@ -167,13 +202,13 @@ async def client_loop(
             job_id = r.json()["id"]
             while True:
                 await asyncio.sleep(poll_s)
-                t0 = time.perf_counter()
+                t1 = time.perf_counter()
                 try:
                     p = await http.get(f"/v1/jobs/{job_id}")
                 except httpx.HTTPError as exc:
                     stats.error(f"poll {type(exc).__name__}")
                     continue
-                stats.poll_ms.append((time.perf_counter() - t0) * 1e3)
+                stats.poll_ms.append((time.perf_counter() - t1) * 1e3)
                 if p.status_code != 200:
                     stats.error(f"poll {p.status_code}")
                     break
@@ -199,37 +234,33 @@ def pct(values: list[float], q: float) -> float | None:
 async def run_load(
     url: str,
     keys: list[str],
-    rig: dict,
-    pngs: dict,
+    frames: Frames,
     params: dict,
     clients: int,
     seconds: float,
     poll_s: float,
 ) -> tuple[Stats, float]:
-    rig_ids = []
-    async with httpx.AsyncClient(base_url=url, timeout=30) as http:
-        for key in keys:
-            r = await http.post("/v1/rigs", json=rig, headers={"Authorization": f"Bearer {key}"})
-            r.raise_for_status()
-            rig_ids.append(r.json()["id"])
+    rig_ids: list[str | None] = [None] * len(keys)
+    if frames.repeat:  # the one capture's rig, registered once per tenant
+        async with httpx.AsyncClient(base_url=url, timeout=30) as http:
+            for i, key in enumerate(keys):
+                r = await http.post(
+                    "/v1/rigs", json=frames.frames[0][0], headers={"Authorization": f"Bearer {key}"}
+                )
+                r.raise_for_status()
+                rig_ids[i] = r.json()["id"]
     stats = Stats()
     t0 = time.monotonic()
     deadline = t0 + seconds
     await asyncio.gather(
         *[
             client_loop(
-                url,
-                keys[i % len(keys)],
-                rig_ids[i % len(keys)],
-                pngs,
-                params,
-                deadline,
-                poll_s,
-                stats,
+                url, keys[i % len(keys)], rig_ids[i % len(keys)], frames, params, t0, deadline,
+                poll_s, stats,
             )
             for i in range(clients)
         ]
-    )
+    )  # fmt: skip
     return stats, time.monotonic() - t0
 
 
@@ -244,13 +275,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resolution", type=int, default=64)
     p.add_argument("--poll", type=float, default=0.1, help="seconds between polls")
     p.add_argument("--max-queue", type=int, default=32)
-    p.add_argument("--capture", default=str(ROOT / "worker" / "data" / "sample"))
+    p.add_argument(
+        "--capture", help="one capture folder, repeated (the older, cache-friendly mode)"
+    )
+    p.add_argument("--distinct", type=int, default=600, help="distinct frames (each sent once)")
+    p.add_argument("--frames-dir", type=Path, default=ROOT / "out" / "bench" / "frames")
     p.add_argument("--out", help="also write the figures as JSON here")
     args = p.parse_args(argv)
     seconds = args.soak if args.soak is not None else args.duration
     if not 1 <= args.clients <= MAX_CLIENTS or not 1 <= seconds <= MAX_SECONDS:
         p.error(f"--clients must be 1..{MAX_CLIENTS} and the run 1..{MAX_SECONDS} s")
-    rig, pngs = read_capture(args.capture)
+    if args.capture:
+        frames = Frames([read_capture(args.capture)], repeat=True)
+    else:
+        n_clip = min(args.distinct, 60)
+        folders = frames_on_disk(args.frames_dir, "walk", n_clip, args.distinct - n_clip)
+        frames = Frames([read_capture(f) for f in folders], repeat=False)
     keys = [f"load-tenant-{i}-{os.urandom(12).hex()}" for i in range(max(1, args.tenants))]
     params = {"resolution": args.resolution}
     with tempfile.TemporaryDirectory(prefix="hullskel-load-") as tmp:
@@ -280,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{args.clients} clients x {len(keys)} tenants for {seconds:.0f} s", file=sys.stderr
             )
             stats, elapsed = asyncio.run(
-                run_load(server.url, keys, rig, pngs, params, args.clients, seconds, args.poll)
+                run_load(server.url, keys, frames, params, args.clients, seconds, args.poll)
             )
         finally:
             sampler.stop()
@@ -292,7 +332,9 @@ def main(argv: list[str] | None = None) -> int:
         "tenants": len(keys),
         "seconds": round(elapsed, 1),
         "resolution": args.resolution,
-        "cameras": len(pngs),
+        "repeated": frames.repeat,
+        "distinct_frames": None if frames.repeat else len(frames.frames),
+        "ran_out_of_frames_at_s": frames.ran_out_s,
         "frames": stats.succeeded,
         "frames_per_s": round(stats.succeeded / elapsed, 2),
         "submit_ms_p50": pct(stats.submit_ms, 0.5),
