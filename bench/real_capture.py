@@ -8,8 +8,12 @@ made by a segmentation model) go through the whole pipeline in this process, as 
 run`` would; the joints are compared with the capture's triangulated MediaPipe keypoints. That
 reference is an estimate, not truth (its SOURCE.txt): BlazePose's hips and shoulders are not
 anatomical joint centres, so agreement below ~40 mm means nothing; the bench is for gross
-errors (arms lost in the torso, left/right swapped). Also printed "as a take": the frames
-through the take's left/right consistency and filter (``hullskel.worker.takes.tracks``).
+errors (arms lost in the torso, left/right swapped). Also printed "as a take": the frames sent
+one by one to a take through the service's own code (``hullskel.service.takes``: held
+segment lengths, the previous frame's pose as the fit's extra start, left/right across frames,
+flagged frames bridged, the filter; see ``as_take``), each frame run again as a job.
+
+    .venv/bin/python bench/real_capture.py --mode take --no-fit-start   # the take, no extra start
 
 Prints per-joint medians, the per-frame median and p90, the share of frames within 50 and
 100 mm, how often left and right agree with the reference, and the pipeline's median ms.
@@ -54,12 +58,13 @@ def frame_agreement(pred: dict, ref: dict) -> tuple[float, bool, dict[str, float
 
 
 def summarise(label: str, per_frame: dict[str, dict], ref: dict) -> dict:
-    errs, lr, per_joint = [], [], {j: [] for j in LIMB_JOINTS}
+    errs, lr, per_joint, named = [], [], {j: [] for j in LIMB_JOINTS}, []
     for f, joints in per_frame.items():
         if joints is None:
             continue
         e, ok, d = frame_agreement(joints, ref[f])
         errs.append(e)
+        named.append(f)
         lr.append(ok)
         for j, v in d.items():
             per_joint[j].append(v)
@@ -71,6 +76,8 @@ def summarise(label: str, per_frame: dict[str, dict], ref: dict) -> dict:
         "median_mm": float(np.median(errs_a)) if len(errs_a) else float("nan"),
         "p90_mm": float(np.percentile(errs_a, 90)) if len(errs_a) else float("nan"),
         "max_mm": float(errs_a.max()) if len(errs_a) else float("nan"),
+        "worst_frame": named[int(np.argmax(errs_a))] if len(errs_a) else None,
+        "over_150": [f for f, e in zip(named, errs, strict=True) if e > 150],
         "within_50": float(np.mean(errs_a <= 50)) if len(errs_a) else 0.0,
         "within_100": float(np.mean(errs_a <= 100)) if len(errs_a) else 0.0,
         "left_right": float(np.mean(lr)) if lr else 0.0,
@@ -78,7 +85,8 @@ def summarise(label: str, per_frame: dict[str, dict], ref: dict) -> dict:
     }
     print(
         f"{label:<14} frames {out['with_joints']}/{out['frames']}  median {out['median_mm']:.0f} mm  "
-        f"p90 {out['p90_mm']:.0f}  max {out['max_mm']:.0f}  <=50 mm {out['within_50']:.0%}  "
+        f"p90 {out['p90_mm']:.0f}  max {out['max_mm']:.0f} ({out['worst_frame']}, "
+        f"{len(out['over_150'])} over 150)  <=50 mm {out['within_50']:.0%}  "
         f"<=100 mm {out['within_100']:.0%}  left/right {out['left_right']:.0%}"
     )
     pj = out["per_joint_median_mm"]
@@ -88,16 +96,100 @@ def summarise(label: str, per_frame: dict[str, dict], ref: dict) -> dict:
     return out
 
 
-def as_take(per_frame: dict[str, dict], fps: float) -> dict[str, dict]:
-    """The frames as a take would give them: consistent left/right, then the Butterworth filter."""
-    from hullskel.worker.joint_set import JOINT_NAMES
-    from hullskel.worker.takes.tracks import butterworth_filter, consistent_left_right
+def as_take(
+    rig_json: dict,
+    frames: list[tuple[str, dict[str, bytes]]],
+    params: dict,
+    fps: float,
+    hold: int,
+    fit_start: bool,
+) -> tuple[dict[str, dict | None], dict]:
+    """The frames as the service's take gives them, sent one after the other.
 
-    names = sorted(f for f, j in per_frame.items() if j is not None)
-    tracks = np.array([[per_frame[f][j] for j in JOINT_NAMES] for f in names], float)
-    tracks, _ = consistent_left_right(tracks)
-    tracks = butterworth_filter(tracks, fps)
-    return {f: {j: tracks[i, k] for k, j in enumerate(JOINT_NAMES)} for i, f in enumerate(names)}
+    The service's own path, in this process and on a temporary store: the take is validated
+    and made as ``POST /v1/takes`` makes it; before each frame the held lengths are refreshed
+    and the frame's params made as ``POST /v1/takes/{id}/frames`` would (held segment lengths,
+    the previous frame's joints as the fit's extra start: ``frame_job_params``); each job runs
+    as a worker runs it (``run_job`` on the PNG bytes) and its result is stored as the job
+    manager stores it; the tracks are ``GET /v1/takes/{id}/tracks``'s (left/right, flagged
+    frames, bridging, the filter).  Each frame is sent once the one before it has ended, so
+    every frame but the first has its previous frame to start from (a client that sends
+    faster gets fewer: ``previous_joints``).  Only HTTP and the queue are left out.
+
+    Returns ``({frame name: joints or None}, stats)``.
+    """
+    import tempfile
+
+    from hullskel.service import takes as T
+    from hullskel.service.jobs import dumps
+    from hullskel.service.store import Store
+    from hullskel.worker.joint_set import JOINT_NAMES
+    from hullskel.worker.pipeline import run_job
+
+    with tempfile.TemporaryDirectory() as tmp:
+        store = Store(Path(tmp))
+        takes = T.TakeStore(store)
+        # the default 6 Hz filter needs more than 12 fps (every 5th frame or more often)
+        body = {"rig": rig_json, "params": params, "fps": fps, "hold_segment_lengths": hold}
+        body["filter"] = fps > 2 * T.DEFAULT_FILTER["cutoff_hz"]
+        cols = T.validate_take(body, store)
+        take = takes.create(tenant=None, **cols)
+        starts, ms = 0, []
+        for slot, (_, pngs) in enumerate(frames):
+            take = T.refresh_lengths(takes, take, T.frame_states(takes, store, take))
+            if fit_start:
+                fparams, held = T.frame_job_params(takes, store, take, slot, None)
+            else:
+                fparams, held = T.frame_params(take, None)
+            starts += "fit_start" in fparams
+            job = store.create_job(
+                kind="full",
+                rig=take["rig"],
+                params=fparams,
+                pngs=pngs,
+                volume=None,
+                source_job=None,
+                idempotency_key=None,
+                request_hash=None,
+            )
+            takes.add_frame(take["id"], slot, slot, None, job["id"], held)
+            store.update_job(job["id"], ("queued",), status="running")
+            t0 = time.perf_counter()
+            try:
+                result = run_job({"rig": take["rig"], "params": fparams, "silhouettes": pngs})
+                for blob in ("volume_npz", "preview_png"):
+                    result.pop(blob, None)
+                store.finish_job(job["id"], "succeeded", result=dumps(result))
+            except Exception as exc:  # noqa: BLE001 - a failed frame is a failed job, as in the service
+                print(f"take slot {slot}: {type(exc).__name__}: {exc}", file=sys.stderr)
+                store.finish_job(job["id"], "failed", error={"detail": str(exc)})
+            ms.append((time.perf_counter() - t0) * 1e3)
+        states = T.frame_states(takes, store, take)
+        take = T.refresh_lengths(takes, take, states)
+        tracks, first = T.track_array(take, states)
+        store.close()
+    out: dict[str, dict | None] = {}
+    for i, (name, _) in enumerate(frames):
+        row = tracks.joints[i - first] if 0 <= i - first < len(tracks.joints) else None
+        ok = row is not None and np.isfinite(row).all()
+        out[name] = {j: row[k] for k, j in enumerate(JOINT_NAMES)} if ok else None
+    stats = {
+        "fit_start_frames": starts,
+        "median_job_ms": float(np.median(ms)) if ms else float("nan"),
+        "flagged": int(tracks.flagged.sum()),
+        "bridged": int(tracks.bridged.sum()),
+        "relabelled_legs": int(tracks.swaps[:, 0].sum()),
+        "relabelled_arms": int(tracks.swaps[:, 1].sum()),
+        "segment_lengths_from": take["segment_lengths_from"],
+        "segment_lengths": take["segment_lengths"],
+    }
+    print(
+        f"take: median {stats['median_job_ms']:.0f} ms a job; {starts} frames started from the "
+        f"one before, {stats['flagged']} flagged "
+        f"({stats['bridged']} bridged), relabelled legs {stats['relabelled_legs']} arms "
+        f"{stats['relabelled_arms']}, lengths held from slots {stats['segment_lengths_from']}"
+    )
+    return out, stats
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -105,6 +197,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", default="0:100:1", help="start:stop:step of the 100 frames")
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--params", help="extra params JSON (e.g. '{\"fit\": false}')")
+    ap.add_argument("--mode", choices=("both", "single", "take"), default="both")
+    ap.add_argument("--hold", type=int, default=3, help="the take's hold_segment_lengths")
+    ap.add_argument(
+        "--no-fit-start", action="store_true", help="the take's frames without the previous pose"
+    )
     ap.add_argument("--out", default=str(ROOT / "out" / "bench" / "real_capture.json"))
     args = ap.parse_args(argv)
     if not DATA.is_dir():
@@ -114,32 +211,48 @@ def main(argv: list[str] | None = None) -> int:
     from hullskel.worker.io.silhouettes import decode_silhouettes
     from hullskel.worker.pipeline import run_frame
 
-    rig = parse_rig(json.loads((DATA / "rig.json").read_text()))
+    rig_json = json.loads((DATA / "rig.json").read_text())
+    rig = parse_rig(rig_json)
     ref = json.loads((DATA / "reference_mediapipe_triangulated.json").read_text())
     a, b, c = (int(x) for x in args.frames.split(":"))
     params = {"resolution": args.resolution, **(json.loads(args.params) if args.params else {})}
-    per_frame, ms = {}, []
-    for k in range(a, b, c):
-        name = f"f{k:03d}"
-        pngs = {cam.name: (DATA / name / f"{cam.name}.png").read_bytes() for cam in rig.cameras}
-        t0 = time.perf_counter()
-        sils = decode_silhouettes(rig, pngs)
-        try:
-            result = run_frame(rig, sils, params)
-            per_frame[name] = {j: np.asarray(v, float) for j, v in result["joints"].items()}
-        except Exception as exc:  # noqa: BLE001 - a failed frame is counted, not fatal
-            print(f"{name}: {type(exc).__name__}: {exc}", file=sys.stderr)
-            per_frame[name] = None
-        ms.append((time.perf_counter() - t0) * 1e3)
-    print(
-        f"pipeline: median {np.median(ms):.0f} ms a frame (decode included), resolution {args.resolution}"
-    )
-    single = summarise("single frames", per_frame, ref)
-    take = summarise("as a take", as_take(per_frame, 60.0), ref) if len(per_frame) > 8 else None
+    frames = [
+        (
+            f"f{k:03d}",
+            {
+                cam.name: (DATA / f"f{k:03d}" / f"{cam.name}.png").read_bytes()
+                for cam in rig.cameras
+            },
+        )
+        for k in range(a, b, c)
+    ]
+    report: dict = {"frames": args.frames, "params": params}
+    if args.mode in ("both", "single"):
+        per_frame, ms = {}, []
+        for name, pngs in frames:
+            t0 = time.perf_counter()
+            sils = decode_silhouettes(rig, pngs)
+            try:
+                result = run_frame(rig, sils, params)
+                per_frame[name] = {j: np.asarray(v, float) for j, v in result["joints"].items()}
+            except Exception as exc:  # noqa: BLE001 - a failed frame is counted, not fatal
+                print(f"{name}: {type(exc).__name__}: {exc}", file=sys.stderr)
+                per_frame[name] = None
+            ms.append((time.perf_counter() - t0) * 1e3)
+        print(
+            f"pipeline: median {np.median(ms):.0f} ms a frame (decode included), "
+            f"resolution {args.resolution}"
+        )
+        report["single"] = summarise("single frames", per_frame, ref)
+        report["median_ms"] = float(np.median(ms))
+    if args.mode in ("both", "take"):
+        # the capture is 60 fps; every c-th frame is 60 / c
+        joints, stats = as_take(
+            rig_json, frames, params, 60.0 / c, args.hold, not args.no_fit_start
+        )
+        report["take"] = {**summarise("as a take", joints, ref), **stats}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(
-        json.dumps({"single": single, "take": take, "median_ms": float(np.median(ms))}, indent=2)
-    )
+    Path(args.out).write_text(json.dumps(report, indent=2))
     return 0
 
 

@@ -89,6 +89,11 @@ class Params(_Open):
         description="jobs with images instead of silhouettes (the video extra): segment the "
         "person in each image first; true (the defaults) or options. Implied by images",
     )
+    fit_start: dict[str, Vec3] | None = Field(
+        None,
+        description="an extra start for the body fit: all 15 joints (rig units), e.g. the "
+        "previous frame's pose; a take's frames get it from the take",
+    )
 
 
 class JobSubmit(BaseModel):

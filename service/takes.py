@@ -7,11 +7,19 @@ Frames are ordered by ``slot``: the frame ``index`` when given, else
 arithmetic; this module stores and orchestrates):
 
 - **left/right consistency**: after the jobs finish, each frame keeps or swaps its leg
-  labels and (independently) its arm labels, whichever is nearer the previous frame.
-- **held segment lengths**: once the first ``hold_segment_lengths`` frames (in slot order,
-  skipping failed ones) have succeeded, their median segment lengths are frozen and given
-  to every later frame's job as ``params.subject.segment_lengths``.  Frames submitted
-  before that ran without them; each frame says whether it had them.
+  labels and (independently) its arm labels, chosen over the whole take at once
+  (``tracks.consistent_left_right``).
+- **held segment lengths**: once the first ``hold_segment_lengths`` trusted frames (in slot
+  order, skipping failed ones and those whose fit energy is far above the others') have
+  succeeded, their median segment lengths (the fit's own where it reports them) are frozen
+  and given to every later frame's job as ``params.subject.segment_lengths``.  Frames
+  submitted before that ran without them; each frame says whether it had them.
+- **previous pose**: a frame whose previous slot has succeeded when it is sent gets that
+  frame's joints as ``params.fit_start``, one more start for the body fit
+  (:func:`frame_job_params`).
+- **flagged frames**: a frame whose fit energy is far above the take's, or whose pose jumps
+  away from its neighbours', is flagged in the tracks, bridged from the trusted frames around
+  it and kept out of the filter (``tracks.take_tracks``).
 - **filtering**: an optional zero-phase Butterworth low-pass of each joint coordinate
   (default 6 Hz, order 4, as Pose2Sim/FreeMoCap).
 
@@ -56,6 +64,7 @@ CREATE TABLE IF NOT EXISTS take_frames (
     job_id TEXT NOT NULL,
     held_lengths INTEGER NOT NULL DEFAULT 0,
     joints TEXT,
+    fit TEXT,
     created_at TEXT NOT NULL,
     PRIMARY KEY (take_id, slot)
 );
@@ -64,6 +73,7 @@ CREATE INDEX IF NOT EXISTS take_frames_by_job ON take_frames (job_id);
 
 DEFAULT_FPS = 30.0
 DEFAULT_HOLD = 3
+HOLD_SEARCH = 3  # succeeded frames looked at, in units of hold_after, for trusted ones
 MAX_SLOT = 10_000_000
 DEFAULT_FILTER = {"type": "butterworth", "cutoff_hz": 6.0, "order": 4}
 
@@ -80,6 +90,11 @@ class TakeStore:
     def __init__(self, store: Store):
         self._store = store
         store.executescript(SCHEMA)
+        # a database made before frames cached their fit summary gets the column (NULL:
+        # not read yet, so the first read fills it from the frame's result)
+        columns = {r["name"] for r in store.query("PRAGMA table_info(take_frames)")}
+        if "fit" not in columns:
+            store.execute("ALTER TABLE take_frames ADD COLUMN fit TEXT")
 
     def create(
         self,
@@ -151,8 +166,8 @@ class TakeStore:
         return [
             dict(r)
             for r in self._store.query(
-                "SELECT slot, frame_index, timestamp, job_id, held_lengths, joints, created_at "
-                "FROM take_frames WHERE take_id = ? ORDER BY slot",
+                "SELECT slot, frame_index, timestamp, job_id, held_lengths, joints, fit, "
+                "created_at FROM take_frames WHERE take_id = ? ORDER BY slot",
                 (take_id,),
             )
         ]
@@ -194,10 +209,23 @@ class TakeStore:
         except sqlite3.IntegrityError:
             raise FrameExists() from None
 
-    def set_joints(self, take_id: str, slot: int, joints: Any) -> None:
+    def frame_at(self, take_id: str, slot: int) -> dict | None:
+        rows = self._store.query(
+            "SELECT * FROM take_frames WHERE take_id = ? AND slot = ?", (take_id, slot)
+        )
+        return dict(rows[0]) if rows else None
+
+    def job_params(self, job_id: str) -> dict:
+        """The params a frame's job was submitted with (the store's ``jobs`` row; the job
+        views leave them out)."""
+        rows = self._store.query("SELECT params FROM jobs WHERE id = ?", (job_id,))
+        return json.loads(rows[0]["params"]) if rows else {}
+
+    def set_joints(self, take_id: str, slot: int, joints: Any, fit: dict | None = None) -> None:
+        """Cache a succeeded frame's joints and its fit summary (``{}``: the result had none)."""
         self._store.execute(
-            "UPDATE take_frames SET joints = ? WHERE take_id = ? AND slot = ?",
-            (json.dumps(joints), take_id, slot),
+            "UPDATE take_frames SET joints = ?, fit = ? WHERE take_id = ? AND slot = ?",
+            (json.dumps(joints), json.dumps(fit or {}), take_id, slot),
         )
 
     def hold_lengths(self, take_id: str, lengths: dict, from_slots: list[int]) -> bool:
@@ -333,8 +361,10 @@ def frame_slot(
     return next_slot, None, None
 
 
-def frame_params(take: dict, given: Any) -> tuple[dict, bool]:
-    """The job params of a frame: the take's, overridden by the frame's, plus held lengths."""
+def frame_params(take: dict, given: Any, previous: dict | None = None) -> tuple[dict, bool]:
+    """The job params of a frame: the take's, overridden by the frame's, plus held lengths
+    and, with ``previous`` (the joints of the frame before it, see :func:`previous_joints`)
+    and the fit on, ``fit_start``: the body fit tries that pose too (FIT.md "Takes")."""
     params = copy.deepcopy(take["params"])
     if isinstance(given, dict):
         for k, v in given.items():
@@ -350,18 +380,77 @@ def frame_params(take: dict, given: Any) -> tuple[dict, bool]:
     if take["segment_lengths"] and not subject.get("segment_lengths"):
         params["subject"] = {**subject, "segment_lengths": dict(take["segment_lengths"])}
         held = True
+    if previous and params.get("fit", True) is not False and "fit_start" not in params:
+        params["fit_start"] = {n: list(v) for n, v in previous.items()}
+    return params, held
+
+
+def previous_joints(takes: TakeStore, store: Any, take: dict, slot: int) -> dict | None:
+    """The joints of the frame in ``slot - 1`` when it has succeeded with all 15, else None.
+
+    Only the slot just before counts: a pose from further back is no better a start than
+    the frame's own hypotheses.  Frames sent faster than they are done find it still
+    running and go without (a client that sends each frame once the one before has ended
+    gets the start every time).
+    """
+    from hullskel.worker.io.export import JOINT_NAMES
+
+    if slot <= 0:
+        return None
+    fr = takes.frame_at(take["id"], slot - 1)
+    if fr is None:
+        return None
+    job = store.get_job(fr["job_id"])
+    if job is None or job["status"] != "succeeded":
+        return None
+    joints = _loads(fr["joints"]) if fr["joints"] else _result_of(store, fr["job_id"])[0]
+    if not isinstance(joints, dict) or any(not _xyz(joints.get(n)) for n in JOINT_NAMES):
+        return None
+    return {n: [float(v) for v in joints[n]] for n in JOINT_NAMES}
+
+
+def _xyz(v: Any) -> bool:
+    return isinstance(v, (list, tuple)) and len(v) == 3 and all(_number(x) for x in v)
+
+
+def frame_job_params(
+    takes: TakeStore, store: Any, take: dict, slot: int, given: Any
+) -> tuple[dict, bool]:
+    """:func:`frame_params` for a frame about to go into ``slot``, with its previous frame's
+    joints as the fit's extra start.
+
+    A replay (the slot already holds a frame: the same ``Idempotency-Key`` sent again) gets
+    what the take added to the first attempt's params (held lengths, ``fit_start``), not what
+    it would add now, so that the request hashes match whenever the bodies do.
+    """
+    existing = takes.frame_at(take["id"], slot)
+    if existing is None:
+        return frame_params(take, given, previous_joints(takes, store, take, slot))
+    params, _ = frame_params({**take, "segment_lengths": None}, given)
+    first = takes.job_params(existing["job_id"])
+    if "fit_start" in first and "fit_start" not in params:
+        params["fit_start"] = first["fit_start"]
+    held = bool(existing["held_lengths"])
+    lengths = (first.get("subject") or {}).get("segment_lengths")
+    if held and lengths and not (params.get("subject") or {}).get("segment_lengths"):
+        params["subject"] = {**(params.get("subject") or {}), "segment_lengths": lengths}
     return params, held
 
 
 # --------------------------------------------------------------------------- views
 
 
-def _joints_of(store: Any, job_id: str) -> dict | None:
+def _result_of(store: Any, job_id: str) -> tuple[dict | None, dict]:
+    """(joints, fit summary) of a succeeded job's result: the summary keeps the fit's
+    ``energy`` and ``lengths`` (what the take judges frames and holds lengths by)."""
     text = store.result_text(job_id)
     if not text:
-        return None
-    joints = json.loads(text).get("joints") or {}
-    return joints if isinstance(joints, dict) else None
+        return None, {}
+    result = json.loads(text)
+    joints = result.get("joints") or {}
+    fit = result.get("fit") if isinstance(result.get("fit"), dict) else {}
+    summary = {k: fit[k] for k in ("energy", "lengths") if k in fit}
+    return (joints if isinstance(joints, dict) else None), summary
 
 
 def _loads(text: str) -> Any:
@@ -374,21 +463,24 @@ def _loads(text: str) -> Any:
 
 
 class _Frame(dict):
-    """A frame's state whose ``joints`` are parsed from their cached JSON on first use: a take's
-    view and its event stream never look at them, and parsing 15 joints a frame was most of
-    a long take's read (``bench/takes.py``)."""
+    """A frame's state whose ``joints`` and ``fit`` (summary) are parsed from their cached JSON
+    on first use: a take's view and its event stream never look at them, and parsing 15
+    joints a frame was most of a long take's read (``bench/takes.py``)."""
 
     def __missing__(self, key: str) -> Any:
-        if key != "joints":
+        if key not in ("joints", "fit"):
             raise KeyError(key)
-        text = self.get("joints_json")
-        self["joints"] = value = _loads(text) if text else None
+        text = self.get(f"{key}_json")
+        value = _loads(text) if text else None
+        if key == "fit" and not isinstance(value, dict):
+            value = {}
+        self[key] = value
         return value
 
 
 def frame_states(takes: TakeStore, store: Any, take: dict) -> list[dict]:
-    """Each frame with its job's status; succeeded frames' joints are cached on first sight
-    (``fr["joints"]``, parsed when first asked for)."""
+    """Each frame with its job's status; succeeded frames' joints and fit summary are cached
+    on first sight (``fr["joints"]``, ``fr["fit"]``, parsed when first asked for)."""
     out = []
     frames = takes.frames(take["id"])
     jobs = store.get_jobs([fr["job_id"] for fr in frames])  # one read, not one per frame
@@ -402,46 +494,66 @@ def frame_states(takes: TakeStore, store: Any, take: dict) -> list[dict]:
         state = _Frame(
             fr,
             joints_json=fr.pop("joints"),
+            fit_json=fr.pop("fit"),
             status=job["status"],
             stage=job["stage"],
             progress=job["progress"],
             error=job.get("error"),
         )
-        if not state["joints_json"] and job["status"] == "succeeded":
-            state["joints"] = _joints_of(store, fr["job_id"]) or {}
-            takes.set_joints(take["id"], fr["slot"], state["joints"])
+        # the fit summary is NULL for frames cached before it was kept: read those once too
+        if job["status"] == "succeeded" and not (state["joints_json"] and state["fit_json"]):
+            joints, fit = _result_of(store, fr["job_id"])
+            state["joints"], state["fit"] = joints or {}, fit
+            takes.set_joints(take["id"], fr["slot"], state["joints"], fit)
         out.append(state)
     return out
 
 
 def refresh_lengths(takes: TakeStore, take: dict, frames: list[dict]) -> dict:
-    """Hold the segment lengths once the first ``hold_after`` good frames are in."""
+    """Hold the segment lengths once the first ``hold_after`` trusted frames are in.
+
+    Trusted: succeeded, and a fit energy not far above the other candidates'
+    (``tracks.ENERGY_RATIO``); a frame the fit got wrong is skipped rather than let into
+    the lengths every later frame is held to.  After ``HOLD_SEARCH * hold_after``
+    succeeded frames the lengths are held from what there is.
+    """
     if take["segment_lengths"] or take["hold_after"] <= 0:
         return take
     subject = take["params"].get("subject") or {}
     if isinstance(subject, dict) and subject.get("segment_lengths"):
         return take  # the client gave them: nothing to estimate
     from hullskel.worker.io.export import joint_array
-    from hullskel.worker.takes.tracks import segment_lengths
+    from hullskel.worker.takes.tracks import held_lengths
 
-    good, slots = [], []
+    need = take["hold_after"]
+    good: list[dict] = []
     for fr in frames:
         if fr["status"] in ("queued", "running"):
-            break  # an earlier frame may still succeed: wait for it
+            return take  # an earlier frame may still succeed: wait for it
         if fr["status"] == "succeeded" and fr["joints"]:
-            good.append(fr["joints"])
-            slots.append(fr["slot"])
-            if len(good) == take["hold_after"]:
+            good.append(fr)
+        if len(good) >= need:
+            try:
+                lengths, used = held_lengths(
+                    joint_array([g["joints"] for g in good]),
+                    [g["fit"].get("lengths") for g in good],
+                    np.array([_energy(g) for g in good]),
+                )
+            except ValueError:
+                return take
+            if used.sum() >= need or len(good) >= HOLD_SEARCH * need:
                 break
-    if len(good) < take["hold_after"]:
+    else:
         return take
-    try:
-        lengths = segment_lengths(joint_array(good))
-    except ValueError:
-        return take
+    slots = [g["slot"] for g, u in zip(good, used, strict=True) if u]
     if lengths and takes.hold_lengths(take["id"], lengths, slots):
         take = {**take, "segment_lengths": lengths, "segment_lengths_from": slots}
     return take
+
+
+def _energy(fr: dict) -> float:
+    e = fr["fit"].get("energy") if isinstance(fr["fit"], dict) else None
+    return float(e) if _number(e) else math.nan
 
 
 def _time(take: dict, fr: dict) -> float:
@@ -486,8 +598,8 @@ def take_view(take: dict, frames: list[dict]) -> dict:
             "hold_after": take["hold_after"],
             "values": take["segment_lengths"],
             "from_frames": take["segment_lengths_from"],
-            "note": "median lengths of the first good frames, passed to later frames' jobs as "
-            "params.subject.segment_lengths",
+            "note": "median lengths of the first trusted frames (succeeded, fit energy not far "
+            "above the others'), passed to later frames' jobs as params.subject.segment_lengths",
         },
         "created_at": take["created_at"],
         "frame_count": summary["frame_count"],
@@ -518,35 +630,44 @@ def take_view(take: dict, frames: list[dict]) -> dict:
     }
 
 
-def track_array(
-    take: dict, frames: list[dict], consistent: bool = True, filtered: bool = True
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """(P (F, 15, 3) over slots first..last, swaps (F, 2), first slot)."""
+def track_array(take: dict, frames: list[dict], consistent: bool = True, filtered: bool = True):
+    """(TakeTracks over slots first..last, first slot): ``tracks.take_tracks`` of the frames'
+    joints with their fit energies.  ``filtered`` bridges flagged frames and runs the take's
+    filter (when it has one); without it every frame keeps its own joints (relabelled with
+    ``consistent``), flagged or not."""
     from hullskel.worker.io.export import joint_array
-    from hullskel.worker.takes.tracks import butterworth_filter, consistent_left_right
+    from hullskel.worker.takes.tracks import TakeTracks, take_tracks
 
     if not frames:
-        return np.full((0, 15, 3), np.nan), np.zeros((0, 2), bool), 0
+        empty = np.zeros(0, bool)
+        return (
+            TakeTracks(np.full((0, 15, 3), np.nan), np.zeros((0, 2), bool), empty, empty, empty),
+            0,
+        )
     first = frames[0]["slot"]
     n = frames[-1]["slot"] - first + 1
     items: list[Any] = [None] * n
+    energies = np.full(n, np.nan)
     for fr in frames:
         if fr["status"] == "succeeded" and fr["joints"]:
             items[fr["slot"] - first] = fr["joints"]
-    P = joint_array(items)
-    swaps = np.zeros((n, 2), bool)
-    if consistent:
-        P, swaps = consistent_left_right(P)
-    if filtered and take["filter"]:
-        f = take["filter"]
-        P = butterworth_filter(P, take["fps"], f["cutoff_hz"], f["order"])
-    return P, swaps, first
+            energies[fr["slot"] - first] = _energy(fr)
+    tracks = take_tracks(
+        joint_array(items),
+        take["fps"],
+        energies,
+        filter=take["filter"] if filtered else None,
+        consistent=consistent,
+        smooth=filtered,
+    )
+    return tracks, first
 
 
 def tracks_view(take: dict, frames: list[dict], consistent: bool, filtered: bool) -> dict:
     from hullskel.worker.io.export import BONES, JOINT_NAMES
 
-    P, swaps, first = track_array(take, frames, consistent, filtered)
+    tracks, first = track_array(take, frames, consistent, filtered)
+    P, swaps = tracks.joints, tracks.swaps
     by_slot = {fr["slot"]: fr for fr in frames}
     rig = take["rig"]
     out_frames = []
@@ -560,6 +681,8 @@ def tracks_view(take: dict, frames: list[dict], consistent: bool, filtered: bool
                 "job_id": fr["job_id"] if fr else None,
                 "status": fr["status"] if fr else "missing",
                 "swapped": {"legs": bool(swaps[i, 0]), "arms": bool(swaps[i, 1])},
+                "flagged": str(tracks.why[i]) or None,
+                "bridged": bool(tracks.bridged[i]),
                 "joints": (
                     {n: P[i, j].tolist() for j, n in enumerate(JOINT_NAMES) if ok[j]}
                     if ok.any()
@@ -596,7 +719,7 @@ def export_text(
 
     if out_units is not None and out_units not in UNIT_MM:
         raise invalid([{"loc": ["query", "out_units"], "msg": f"must be one of {sorted(UNIT_MM)}"}])
-    P, _, _ = track_array(take, frames, True, filtered)
+    P = track_array(take, frames, True, filtered)[0].joints
     if not np.isfinite(P).any():
         raise ProblemError(
             409, "Nothing to export", "no frame of this take has succeeded yet", slug="not-ready"

@@ -90,6 +90,7 @@ def take_job(payload: dict, progress=None) -> dict:
         "timings_ms": {"total": 1000.0 * sleep},
         "warnings": [],
         "received_segment_lengths": (params.get("subject") or {}).get("segment_lengths"),
+        "received_fit_start": params.get("fit_start"),
     }
     if payload.get("want_preview"):
         import cv2

@@ -55,6 +55,9 @@ class Params:
         None  # px; None: hullskel.worker.hull.carve.HOLE_FRACTION of the image, 0: off
     )
     fit: bool = True  # the body fit after the rigid stage (hullskel.worker.rigid.fit)
+    # one more start pose for the body fit (joint name -> world position, rig units), e.g.
+    # a take's previous frame (hullskel.service.takes.frame_params)
+    fit_start: dict[str, np.ndarray] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -76,6 +79,8 @@ class Params:
             out["fill_holes"] = self.fill_holes
         if not self.fit:
             out["fit"] = False
+        if self.fit_start is not None:
+            out["fit_start"] = {n: v.tolist() for n, v in self.fit_start.items()}
         return out
 
 
@@ -100,6 +105,31 @@ def _bounded_int(value: Any, lo: int, hi: int, loc: list) -> int:
     if not lo <= v <= hi:
         raise InputError(loc, f"must be in {lo}..{hi}, got {v}")
     return v
+
+
+def _parse_fit_start(value: Any) -> dict[str, np.ndarray]:
+    """``params.fit_start``: an object with the 15 joints (API.md ``joint_names``), 3 finite
+    numbers each; as the Result's ``joints``, so a previous frame's can be passed on."""
+    from hullskel.worker.joint_set import JOINT_NAMES
+
+    loc = ["params", "fit_start"]
+    if not isinstance(value, dict):
+        raise InputError(loc, "must be a JSON object of the 15 joints")
+    unknown = sorted(set(value) - set(JOINT_NAMES))
+    if unknown:
+        raise InputError([*loc, unknown[0]], f"unknown joint; expected {', '.join(JOINT_NAMES)}")
+    missing = [n for n in JOINT_NAMES if n not in value]
+    if missing:
+        raise InputError(loc, f"needs all 15 joints; missing {', '.join(missing)}")
+    out = {}
+    for n in JOINT_NAMES:
+        v = value[n]
+        ok = isinstance(v, (list, tuple)) and len(v) == 3
+        ok = ok and all(not isinstance(x, bool) and isinstance(x, (int, float)) for x in v)
+        if not ok or not all(math.isfinite(x) for x in v):
+            raise InputError([*loc, n], "must be 3 finite numbers")
+        out[n] = np.asarray(v, dtype=np.float64)
+    return out
 
 
 def parse_params(params: dict[str, Any] | None) -> Params:
@@ -146,6 +176,8 @@ def parse_params(params: dict[str, Any] | None) -> Params:
         if not isinstance(params["fit"], bool):
             raise InputError(["params", "fit"], "must be true or false")
         p.fit = params["fit"]
+    if params.get("fit_start") is not None:
+        p.fit_start = _parse_fit_start(params["fit_start"])
     hint = params.get("facing_hint")
     if hint is not None:
         try:
@@ -159,6 +191,15 @@ def parse_params(params: dict[str, Any] | None) -> Params:
         k: v
         for k, v in params.items()
         if k
-        not in ("kind", "resolution", "force_order", "subject", "facing_hint", "fill_holes", "fit")
+        not in (
+            "kind",
+            "resolution",
+            "force_order",
+            "subject",
+            "facing_hint",
+            "fill_holes",
+            "fit",
+            "fit_start",
+        )
     }
     return p

@@ -213,7 +213,7 @@ async def add_frame(
     takes = takes_of(request)
     slot, index, timestamp = T.frame_slot(take, index, timestamp, takes.next_slot(take_id))
     sub.rig = take["rig"]
-    sub.params, held = T.frame_params(take, sub.params)
+    sub.params, held = T.frame_job_params(takes, store_of(request), take, slot, sub.params)
     sub.idempotency_key = idempotency_key
     if takes.has_slot(take_id, slot) and idempotency_key is None:
         raise ProblemError(

@@ -188,6 +188,10 @@ def test_take_lifecycle_tracks_and_exports(http, rig, pngs, tmp_path):
     assert all(f["segment_lengths_held"] for f in later)
     res = http.get(f"/v1/jobs/{later[0]['job_id']}/result").json()
     assert res["received_segment_lengths"] == held
+    # slot 4 was sent after slot 3 had finished: the fit starts from slot 3's pose too
+    slot3 = next(f for f in take["frames"] if f["slot"] == 3)
+    prev = http.get(f"/v1/jobs/{slot3['job_id']}/result").json()["joints"]
+    assert res["received_fit_start"] == prev
 
     assert_problem(post_frame(http, tid, pngs, index=3), 409)  # slot taken
 
