@@ -2,7 +2,7 @@
 
 - Segment lengths are the subject's (``params.subject.segment_lengths``, the paper's
   setting) or estimated from the stature with anthropometric ratios
-  (:data:`LENGTH_RATIOS`).
+  (:data:`hullskel.worker.rigid.priors.LENGTH_RATIOS`, re-exported here).
 - Each joint is found by Euclidean stepping: walk along the limb path from the previous
   joint until the straight-line distance equals the segment's length, interpolating
   linearly between the two bracketing points (:func:`step_along`).
@@ -21,35 +21,20 @@ from __future__ import annotations
 import numpy as np
 from hullskel.worker.rigid.limbs import arc_length
 
-SEGMENT_NAMES = (
-    "torso_neck", "neck_head", "torso_hip", "hip_knee", "knee_ankle",
-    "neck_shoulder", "shoulder_elbow", "elbow_wrist",
-)  # fmt: skip
+# The priors live in one module that cites the sheet; these names stay importable here.
+from hullskel.worker.rigid.priors import LENGTH_RATIOS, segment_lengths
 
-#: Segment lengths as fractions of stature H for the joint definitions of API.md
-#: (Drillis & Contini / Winter): thigh 0.240 H, shank 0.246 H, upper arm 0.186 H,
-#: forearm 0.146 H; torso (6 % of H above the hip midpoint) to the neck base level with
-#: the shoulders (0.818 H), neck base to head centre (0.935 H); hip joints 0.052 H
-#: either side of the midline; shoulder joints 0.100 H either side of the neck.
-LENGTH_RATIOS: dict[str, float] = {
-    "torso_neck": 0.233,
-    "neck_head": 0.117,
-    "torso_hip": 0.0794,
-    "hip_knee": 0.240,
-    "knee_ankle": 0.246,
-    "neck_shoulder": 0.100,
-    "shoulder_elbow": 0.186,
-    "elbow_wrist": 0.146,
-}
+SEGMENT_NAMES = tuple(LENGTH_RATIOS)  # params.subject.segment_lengths, API.md's order
 
-
-def segment_lengths(height: float, given: dict[str, float] | None = None) -> dict[str, float]:
-    """All eight lengths: the given ones (positive values) and ratios of ``height``."""
-    out = {k: LENGTH_RATIOS[k] * float(height) for k in SEGMENT_NAMES}
-    for k, v in (given or {}).items():
-        if k in out and v is not None and float(v) > 0:
-            out[k] = float(v)
-    return out
+__all__ = [
+    "LENGTH_RATIOS",
+    "SEGMENT_NAMES",
+    "arm_correction",
+    "chest_lateral",
+    "foot_direction",
+    "segment_lengths",
+    "step_along",
+]
 
 
 def step_along(

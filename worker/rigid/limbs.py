@@ -1,8 +1,12 @@
 """Segmenting the curve skeleton into spine, legs and arms (paper section 5.2.3).
 
 - Legs: the lowest skeleton point is linked to the torso; the second leg starts from the
-  lowest point left once the first leg's neighbourhood is removed.
-- Spine: the highest remaining point is linked to the torso (head top -> torso).
+  lowest point left once the first leg's neighbourhood is removed, and may join the first
+  leg's path anywhere above its mid-thigh (the legs meet at the pelvis, wherever the
+  torso point lies).
+- Spine: the highest remaining point is linked to the torso (head top -> torso), unless
+  that point is a thin tip (a hand raised above the head) and a thick one, a head, stands
+  high above the torso.
 - Arms: with the spine and legs removed, the remaining points fall into clusters; in
   each, the point farthest from the spine is a wrist candidate; every candidate is linked
   to the torso (one that jumps a gap is linked to the chest instead, :data:`ARM_GOAL`)
@@ -122,6 +126,38 @@ ARM_GOAL = 0.18
 MAX_ARM_HOP = 0.06
 #: A leg reaches from the torso point to the foot (~0.5 H); a shorter link is a stub.
 LEG_MIN_LENGTH = 0.2
+#: The cube (half-side, statures) whose occupied share tells a head from a hand: a head
+#: (0.13 H tall, ANTHROPOMETRY.md) fills a 0.06 H cube around its skeleton; a hand or
+#: forearm (0.04-0.05 H thick) fills a third of it.
+HEAD_CUBE = 0.03
+#: Share of that cube a head fills at least (dev frames of all families: 0.66-1.0 at the
+#: 10th percentile) ...
+HEAD_DENSITY = 0.6
+#: ... and below which the highest skeleton point is a thin tip (a hand), not a head.
+THIN_TIP = 0.5
+#: A head lies at least this far (statures) above the torso point (0.35 H upright).
+HEAD_ABOVE_TORSO = 0.2
+#: Path length (statures) of a found leg, from its end, that the next leg may not use:
+#: sole to mid-thigh (ankle 0.039 H + shank 0.246 H + half the thigh's 0.245 H,
+#: ANTHROPOMETRY.md), short of the pelvis, where the legs' skeletons meet.
+LEG_BLOCKED = 0.4
+
+
+def _tips(points: np.ndarray, which: np.ndarray, radius: float) -> np.ndarray:
+    """Mask over ``which`` (indices into ``points``) of the skeleton's free ends: points
+    whose neighbours within ``radius`` all lie to one side (mean unit direction > 0.6)."""
+    if len(which) == 0:
+        return np.zeros(0, dtype=bool)
+    tree = cKDTree(points)
+    out = np.zeros(len(which), dtype=bool)
+    for k, i in enumerate(which):
+        nb = [j for j in tree.query_ball_point(points[i], radius) if j != i]
+        if not nb:
+            continue
+        d = points[nb] - points[i]
+        n = np.linalg.norm(d, axis=1, keepdims=True)
+        out[k] = float(np.linalg.norm((d / np.maximum(n, 1e-12)).mean(axis=0))) > 0.6
+    return out
 
 
 def _max_hop(path: np.ndarray) -> float:
@@ -192,12 +228,15 @@ def segment_skeleton(
     up: np.ndarray,
     height: float,
     spacing: float,
+    density: np.ndarray | None = None,
 ) -> Segmentation:
     """Link legs, spine and arms of skeleton ``points`` (N, 3) to the torso point.
 
     ``height`` is the subject's (estimated) stature and ``spacing`` the point spacing,
-    both world units. Limbs that cannot be linked are missing from the result (the
-    caller decides what to do) and a warning says so.
+    both world units. ``density`` (N,), optional, is the occupied share of a cube of
+    half-side :data:`HEAD_CUBE` H around each point (:func:`hullskel.worker.rigid.torso.box_density`):
+    it tells a head from a raised hand. Limbs that cannot be linked are missing from the
+    result (the caller decides what to do) and a warning says so.
     """
     pts = np.asarray(points, dtype=np.float64)
     n = len(pts)
@@ -213,7 +252,7 @@ def segment_skeleton(
     # Legs: lowest point, twice.
     legs: list[Limb] = []
     excluded = np.zeros(n, dtype=bool)  # lower parts of the legs found so far
-    excluded[torso_index] = False
+    blocked = np.zeros(n, dtype=bool)  # what the next leg's link may not pass through
     for leg_no in range(2):
         cand = np.flatnonzero(~excluded & (h < h[torso_index]))
         order = cand[np.argsort(h[cand], kind="stable")]
@@ -229,7 +268,7 @@ def segment_skeleton(
             starts += [v for v in lowest.values() if v not in starts][:6]
         res = None
         for start in starts:
-            r = link(int(start), excluded)
+            r = link(int(start), blocked)
             if r.ok and len(r.path) >= 3 and arc_length(pts[r.path])[-1] >= LEG_MIN_LENGTH * height:
                 res = r
                 break
@@ -237,17 +276,32 @@ def segment_skeleton(
             warnings.append(f"leg {leg_no + 1}: no lower extremity could be linked to the torso")
             continue
         limb = _limb(f"leg{leg_no}", pts, res)
-        s = arc_length(limb.path)
-        lower = limb.path[s >= 0.3 * s[-1]]  # the part below the pelvis
-        excluded |= _near(pts, lower, rho)
-        excluded[torso_index] = False
         legs.append(limb)
+        s = arc_length(limb.path)
+        # No second leg starts on the first below the pelvis (the torso end's 30 % of a
+        # leg path runs up the trunk) ...
+        excluded |= _near(pts, limb.path[s >= 0.3 * s[-1]], rho)
+        excluded[torso_index] = False
+        # ... but its link must reach the pelvis past the first leg, so only the first
+        # leg's distal part is blocked to it: LEG_BLOCKED * H of path from its end (sole
+        # to mid-thigh), never the junction, wherever the torso point lies.
+        blocked |= _near(pts, limb.path[s >= s[-1] - LEG_BLOCKED * height], rho)
+        blocked[torso_index] = False
 
-    # Spine: highest point not on a leg.
+    # Spine: highest point not on a leg -- unless that point is thin (a hand raised above
+    # the head) and a thick one (a head, HEAD_DENSITY of its cube full) stands high above
+    # the torso: the head is the spine's end.
     spine = None
     cand = np.flatnonzero(~excluded)
     cand = cand[h[cand] > h[torso_index]]
-    for start in cand[np.argsort(-h[cand], kind="stable")][:3]:
+    starts = list(cand[np.argsort(-h[cand], kind="stable")][:3])
+    if density is not None and len(starts) and density[starts[0]] < THIN_TIP:
+        high = cand[(h[cand] > h[torso_index] + HEAD_ABOVE_TORSO * height)]
+        thick = high[density[high] >= HEAD_DENSITY]
+        thick = thick[_tips(pts, thick, 3.0 * spacing)]
+        if len(thick):
+            starts.insert(0, int(thick[np.argmax(h[thick])]))
+    for start in starts:
         r = link(int(start), excluded)
         if r.ok and len(r.path) >= 2:
             spine = _limb("spine", pts, r)

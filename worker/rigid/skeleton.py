@@ -3,9 +3,14 @@
 ``rigid_skeleton`` runs torso -> linking/segmentation -> joints -> left/right on any
 curve skeleton given as world-space polylines (ours, or a 3-D thinning for the
 benchmark's baseline). Beyond the paper: the shoulders are placed beside the neck along
-the chest's lateral line (the long axis of its cross-section) instead of by eq. 5, the
-hips along the same line; left/right takes the lateral line's sign from anatomy (toes
-point forward, knees bend forward, elbows backward). A limb that the skeleton does not show (merged into the trunk,
+the body's lateral line (the long axis of the chest's cross-section, averaged with the
+line between the upper arms) instead of by eq. 5, the hips along the same line;
+left/right takes the lateral line's sign from anatomy (toes point forward, knees bend
+forward, elbows backward). Where the body shows its own proportions they replace the
+priors of :mod:`hullskel.worker.rigid.priors`: the head centre is measured from the end
+of the spine's skeleton, the neck divides torso-to-head as the sheet's segments do, and a
+leg standing on the floor gives its own thigh and shank (stylised or unusual bodies differ
+from the sheet by up to 30 %). A limb that the skeleton does not show (merged into the trunk,
 cut off by a bad silhouette) is filled in from the anatomy with a low confidence and a
 warning, so that every frame the torso and spine can be found for yields all 15 joints;
 otherwise :class:`RigidError` names the step that could not proceed. A distal bone the
@@ -23,12 +28,15 @@ from typing import Any
 
 import numpy as np
 from hullskel.worker.rigid.joints import (
+    _voxels_near,
     chest_lateral,
     foot_direction,
     segment_lengths,
     step_along,
 )
 from hullskel.worker.rigid.limbs import (
+    HEAD_ABOVE_TORSO,
+    HEAD_CUBE,
     Limb,
     Segmentation,
     cut_at_junction,
@@ -36,6 +44,7 @@ from hullskel.worker.rigid.limbs import (
     segment_skeleton,
     unit,
 )
+from hullskel.worker.rigid.priors import ANKLE_HEIGHT, FILL_LENGTHS, TORSO_ABOVE_HIPS
 from hullskel.worker.rigid.torso import box_density, torso_point
 
 JOINT_NAMES = (
@@ -50,7 +59,14 @@ SPACING_VOXELS = 1.5
 #: Torso joint above the legs' skeleton junction, along the spine, in statures.
 TORSO_ABOVE_JUNCTION = 0.045
 #: Hip-joint midpoint below the torso joint, in statures (API.md's torso definition).
-HIP_BELOW_TORSO = 0.06
+HIP_BELOW_TORSO = TORSO_ABOVE_HIPS
+
+
+#: The head centre below the end of the spine's curve skeleton, in statures: a systematic
+#: offset of the curve skeleton, measured on the dev frames of all three body families
+#: (generator 0.026, MakeHuman 0.035, CesiumMan bind and off-bench times 0.028 H, each
+#: within 0.008 H), although their heads are 0.12-0.22 H tall.
+HEAD_BELOW_SKELETON_END = 0.03
 
 
 class RigidError(Exception):
@@ -171,7 +187,10 @@ def rigid_skeleton(
     _, torso_idx = torso_point(pts, cog, radius=0.15 * height, density=dens)
 
     # 5.2 linking and segmentation
-    seg = segment_skeleton(pts, torso_idx, up, height, spacing)
+    above = np.flatnonzero(pts @ up > pts[torso_idx] @ up + HEAD_ABOVE_TORSO * height)
+    tip_density = np.zeros(len(pts))
+    tip_density[above] = box_density(occ, origin, voxel, pts[above], HEAD_CUBE * height)
+    seg = segment_skeleton(pts, torso_idx, up, height, spacing, tip_density)
     warnings.extend(seg.warnings)
     if not seg.legs:
         raise RigidError(
@@ -184,8 +203,23 @@ def rigid_skeleton(
         height = height_hull
     lengths = segment_lengths(height, lengths_given)
     filled: list[tuple[np.ndarray, np.ndarray]] = []
+    # the sole: the volume's bottom along up
+    floor = float(np.min(_along_up(occ, origin, voxel, up))) - 0.5 * voxel
+    given = frozenset(lengths_given or {})
     rigid = _joints(
-        seg, occ, origin, voxel, up, height, lengths, hint, spacing, list(warnings), filled
+        seg,
+        occ,
+        origin,
+        voxel,
+        up,
+        height,
+        lengths,
+        hint,
+        spacing,
+        list(warnings),
+        filled,
+        floor,
+        given,
     )
     if height_given is None and filled:
         # An ankle continued below the volume's lowest point: the standing shank and foot
@@ -221,12 +255,14 @@ def rigid_skeleton(
                 spacing,
                 list(warnings),
                 filled,
+                floor,
+                given,
             )
     return rigid
 
 
-#: The ankle joint's height above the sole, in statures (Winter: 0.039 H).
-ANKLE_ABOVE_SOLE = 0.039
+#: The ankle joint's height above the sole, in statures (ANTHROPOMETRY.md: 0.039 H).
+ANKLE_ABOVE_SOLE = ANKLE_HEIGHT
 #: The stature recovered from a continued shank stays within this factor of the hull's
 #: extent (a shank is ~0.25 H).
 MAX_STATURE_GAIN = 1.35
@@ -250,7 +286,12 @@ def _joints(
     spacing: float,
     warnings: list[str],
     shank_filled: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    floor: float | None = None,
+    given: frozenset[str] = frozenset(),
 ) -> Rigid:
+    """The 15 joints on a segmentation; ``floor`` is the sole's height along ``up`` (the
+    volume's bottom), ``given`` the names of the segment lengths the caller gave (those
+    are not measured)."""
     shank_filled = [] if shank_filled is None else shank_filled
     torso = seg.points[seg.torso_index].copy()
     conf: dict[str, float] = {}
@@ -261,7 +302,7 @@ def _joints(
         spine = seg.spine.path
         spine_conf = 0.9 - 0.4 * seg.spine.tightness
     else:
-        spine = _straight(torso, up, 0.42 * height, spacing)
+        spine = _straight(torso, up, FILL_LENGTHS["spine"] * height, spacing)
         spine_conf = 0.1
     legs: list[Limb] = list(seg.legs)
     trunk = spine  # every trunk point, for cutting the arms at their junction
@@ -297,6 +338,21 @@ def _joints(
     head, _, ok = step_along(spine, neck, L["neck_head"], k + 1)
     if not ok:  # the head's skeleton ends near its centre: stay on the spine's line
         head = neck + unit(spine[-1] - neck) * L["neck_head"] if np.any(spine[-1] - neck) else head
+    top = spine[-1]
+    if seg.spine is not None and (top - neck) @ axis0 > 0.5 * L["neck_head"]:
+        # The spine's skeleton ends inside the head a fixed share of the stature above
+        # the head's centre, whatever the head's size (CesiumMan's is 0.22 H tall): the
+        # head is measured from the body, not stepped from the neck by the sheet's length.
+        head = step_along(spine[::-1], top, HEAD_BELOW_SKELETON_END * height)[0]
+        ok = True
+        if "torso_neck" not in given:
+            # Both ends of the trunk are measured now: the neck divides torso-to-head as
+            # the sheet's segments do, whatever the stature estimate (a crouching
+            # subject's hull is shorter than its stature).
+            share = L["torso_neck"] / (L["torso_neck"] + L["neck_head"])
+            nk, _, on_spine = step_along(spine, torso, share * float(np.linalg.norm(head - torso)))
+            if on_spine:
+                neck = nk
     conf["head"] = spine_conf * (1.0 if ok else 0.6)
     axis = unit(neck - torso)
     if not np.any(axis):
@@ -307,7 +363,7 @@ def _joints(
         legs.append(
             Limb(
                 "leg_fill",
-                _straight(torso, -axis, 0.56 * height, spacing),
+                _straight(torso, -axis, FILL_LENGTHS["leg"] * height, spacing),
                 np.zeros(0, np.int64),
                 1.0,
                 False,
@@ -319,7 +375,7 @@ def _joints(
         arms.append(
             Limb(
                 "arm_fill",
-                _straight(neck, -axis, 0.35 * height, spacing),
+                _straight(neck, -axis, FILL_LENGTHS["arm"] * height, spacing),
                 np.zeros(0, np.int64),
                 1.0,
                 False,
@@ -346,6 +402,15 @@ def _joints(
             lat = unit(d - (d @ axis) * axis)
             if np.linalg.norm(d - (d @ axis) * axis) > 1e-6 * height:
                 break
+    # The chest's section is a second-hand cue where few views carve it (four cameras leave
+    # a polygon whose long axis follows the cameras): where both arms are linked and hang
+    # apart, the line between the upper arms, an independent measurement of the same
+    # lateral direction, is averaged in.
+    between = uppers[0] - uppers[1]
+    between = between - (between @ axis) * axis
+    if all(a.linked for a in arms) and np.linalg.norm(between) > UPPER_ARMS_APART * height:
+        u = unit(between)
+        lat = unit(lat + (u if u @ lat >= 0 else -u))
 
     def line_occ(a: np.ndarray, d: np.ndarray, length: float) -> float:
         return _line_occupancy(occ, origin, voxel, a, d, length)
@@ -356,17 +421,50 @@ def _joints(
     hip_mid = torso - drop * axis
     half = math.sqrt(max(L["torso_hip"] ** 2 - drop**2, 0.0))
     leg_signs = (1.0, -1.0) if (thigh[0] - thigh[1]) @ lat >= 0 else (-1.0, 1.0)
+    hips = [hip_mid + leg_signs[i] * half * lat for i in range(len(legs))]
+
+    # A leg whose foot stands on the floor shows its own length: the ankle is where its
+    # path comes down to the ankle's height and the knee splits hip-ankle as thigh to
+    # shank (legs differ from the sheet's by up to 30 %, CesiumMan's). A leg in the air
+    # takes the standing legs' measured lengths.
+    def occ_near(c: np.ndarray, r: float) -> np.ndarray:
+        return _voxels_near(occ, origin, voxel, c, r)
+
+    standing: list[tuple[np.ndarray, np.ndarray, int] | None] = [None] * len(legs)
+    if floor is not None and not {"hip_knee", "knee_ankle"} & given:
+        standing = [
+            _standing_leg(leg.path, hips[i], leg_start[i], up, floor, height, L, occ_near)
+            for i, leg in enumerate(legs)
+        ]
+    measured = [m for m in standing if m is not None]
+    Lleg = dict(L)
+    if measured:
+        Lleg["hip_knee"] = float(
+            np.mean([np.linalg.norm(m[0] - hp) for m, hp in zip(standing, hips, strict=True) if m])
+        )
+        Lleg["knee_ankle"] = float(np.mean([np.linalg.norm(m[1] - m[0]) for m in measured]))
     leg_joints = []
     for i, leg in enumerate(legs):
         c = 0.9 - 0.4 * leg.tightness if leg.linked else 0.1
-        hip = hip_mid + leg_signs[i] * half * lat
-        knee, k, ok2 = step_along(leg.path, hip, L["hip_knee"], leg_start[i])
-        shin = step_along(leg.path, knee, 0.5 * L["knee_ankle"], k + 1)[0]
-        ankle, k, ok3 = _reach(
-            leg.path, knee, L["knee_ankle"], k + 1, knee - hip, line_occ, share=MISSING_SHANK_SHARE
-        )
-        if not ok3 and np.linalg.norm(ankle - leg.path[-1]) > 0.4 * L["knee_ankle"]:
-            shank_filled.append((ankle, leg.path[-1]))  # most of the shank is off the skeleton
+        hip = hips[i]
+        if standing[i] is not None:
+            knee, ankle, k = standing[i]
+            ok2 = ok3 = True
+            shin = step_along(leg.path, knee, 0.5 * np.linalg.norm(ankle - knee), k + 1)[0]
+        else:
+            knee, k, ok2 = step_along(leg.path, hip, Lleg["hip_knee"], leg_start[i])
+            shin = step_along(leg.path, knee, 0.5 * Lleg["knee_ankle"], k + 1)[0]
+            ankle, k, ok3 = _reach(
+                leg.path,
+                knee,
+                Lleg["knee_ankle"],
+                k + 1,
+                knee - hip,
+                line_occ,
+                share=MISSING_SHANK_SHARE,
+            )
+            if not ok3 and np.linalg.norm(ankle - leg.path[-1]) > 0.4 * Lleg["knee_ankle"]:
+                shank_filled.append((ankle, leg.path[-1]))  # most of the shank is off the skeleton
         leg_joints.append(
             {
                 "hip": hip,
@@ -418,6 +516,114 @@ def _joints(
         "joints": {n: round(float(np.clip(conf[n], 0, 1)), 4) for n in JOINT_NAMES},
     }
     return Rigid(joints, segments, confidence, warnings, height)
+
+
+#: A leg stands when its skeleton ends this close (statures) above the sole ...
+STANDING_END = 0.03
+#: ... in a foot: the hull at the floor reaches this far (statures) along its long axis
+#: around the leg's end (a foot is 0.152 H long, a shank's section ~0.06 H across; a shank
+#: cut off by a view's silhouette ends in a section, not a foot).
+FOOT_MIN_EXTENT = 0.12
+
+
+def _standing_leg(
+    path: np.ndarray,
+    hip: np.ndarray,
+    start: int,
+    up: np.ndarray,
+    floor: float,
+    height: float,
+    L: dict[str, float],
+    occ_near: Callable[[np.ndarray, float], np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """Knee and ankle of a leg standing on the floor, measured on its own path.
+
+    The ankle is where the path (hip to foot) first comes down to the ankle centre's height
+    above the sole (ANTHROPOMETRY.md: 0.039 H), or where it turns forward into the foot
+    before that (below twice that height, going more across than down); the knee is the
+    path point that splits the hip-to-ankle distances as the thigh to the shank.
+
+    Parameters
+    ----------
+    path : (M, 3) float
+        The leg's skeleton path, torso first, world units.
+    hip : (3,) float
+        The hip joint, world units.
+    start : int
+        Index of the path's first point below the legs' junction.
+    up : (3,) float
+        Unit up vector.
+    floor : float
+        The sole's coordinate along ``up`` (the volume's bottom), world units.
+    height : float
+        Stature H, world units.
+    L : dict
+        Segment lengths (world units); ``hip_knee`` / ``knee_ankle`` give the split.
+    occ_near : callable or None
+        ``occ_near(centre, radius)`` -> (K, 3) occupied voxel centres near a point; with
+        it, the leg only stands where the hull at the floor is a foot
+        (:data:`FOOT_MIN_EXTENT`), not a shank's cut section.
+
+    Returns
+    -------
+    (knee, ankle, k) or None
+        World points ``(3,)`` and the knee's segment index on ``path``; None when the leg
+        does not stand or its measured thigh plus shank is outside 0.6-1.2 of ``L``'s.
+    """
+    h = path @ up - floor
+    if len(path) < 4 or h[-1] > STANDING_END * height:
+        return None
+    if occ_near is not None:
+        foot = occ_near(path[-1], 0.13 * height)
+        foot = foot[(foot @ up - floor) < 1.5 * ANKLE_HEIGHT * height]
+        if len(foot) < 3:
+            return None
+        flat = foot - np.outer(foot @ up, up)
+        flat = flat - flat.mean(axis=0)
+        w, v = np.linalg.eigh(flat.T @ flat)
+        along = flat @ v[:, 2]
+        if float(along.max() - along.min()) < FOOT_MIN_EXTENT * height:
+            return None
+    low = np.flatnonzero((h <= ANKLE_HEIGHT * height) & (np.arange(len(path)) > start))
+    if len(low) == 0 or low[0] == 0:
+        return None
+    j = int(low[0])
+    # interpolate the crossing of the ankle height between points j - 1 and j
+    a, b = h[j - 1], h[j]
+    t = float(np.clip((a - ANKLE_HEIGHT * height) / (a - b), 0.0, 1.0)) if a > b else 1.0
+    ankle = path[j - 1] + t * (path[j] - path[j - 1])
+    # A path that runs on into the foot above the ankle's height turns forward at the
+    # ankle first: the first point near the floor where it goes more across than down.
+    step = np.diff(path, axis=0)
+    down = -(step @ up)
+    across = np.linalg.norm(step - np.outer(step @ up, up), axis=1)
+    corner = np.flatnonzero(
+        (np.arange(1, len(path)) > start)
+        & (np.arange(1, len(path)) < j)
+        & (h[1:] < 2.0 * ANKLE_HEIGHT * height)
+        & (across > np.abs(down))
+    )
+    if len(corner):
+        j = int(corner[0]) + 1
+        ankle = path[j].copy()
+    share = L["hip_knee"] / (L["hip_knee"] + L["knee_ankle"])
+    seg = path[start:j]
+    if len(seg) < 2:
+        return None
+    dh = np.linalg.norm(seg - hip, axis=1)
+    da = np.linalg.norm(seg - ankle, axis=1)
+    f = dh / np.maximum(dh + da, 1e-9)
+    above = np.flatnonzero(f >= share)
+    if len(above) == 0 or above[0] == 0:
+        return None
+    m = int(above[0])
+    u = float(np.clip((share - f[m - 1]) / max(f[m] - f[m - 1], 1e-9), 0.0, 1.0))
+    knee = seg[m - 1] + u * (seg[m] - seg[m - 1])
+    total = float(np.linalg.norm(knee - hip) + np.linalg.norm(ankle - knee))
+    prior = L["hip_knee"] + L["knee_ankle"]
+    if not 0.6 * prior <= total <= 1.2 * prior:
+        return None
+    return knee, ankle, start + m - 1
 
 
 def _common_prefix(a: np.ndarray, b: np.ndarray, radius: float) -> int:
@@ -517,6 +723,13 @@ def _facing(
         if abs(h) > 0.2:
             return math.copysign(1.0, h) * 1e3 * height, max(0.9, conf)
     return score, conf
+
+
+#: The upper arms' line counts for the lateral direction when the arms' upper parts are
+#: this far apart (statures): their points lie at least half the neck-to-shoulder 0.105 H
+#: from the neck, so arms on either side of the chest are 0.1 H apart or more; closer,
+#: both lie on one side or in front, and their line is not the lateral one.
+UPPER_ARMS_APART = 0.1
 
 
 #: Where a distal bone is missing entirely (the path stops at the elbow), the joint is

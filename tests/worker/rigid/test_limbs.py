@@ -81,3 +81,70 @@ def test_a_wandering_link_gives_way_to_the_geodesic():
     res = link(start)
     assert res.ok
     assert arc_length(pts[res.path])[-1] <= MAX_TORTUOSITY * 40.0 + 4.0 * spacing
+
+
+def test_second_leg_reaches_a_torso_point_high_on_the_trunk():
+    """A short-legged figure (CesiumMan's proportions: hips at 0.41 H, the legs'
+    skeletons meeting 0.08 H above them) whose first torso point sits at the chest, where
+    its centre of gravity is: the old rule blocked a limb's radius around the lower 70 %
+    of the first leg's path, the junction included, so the second foot could not link
+    and a hand hanging below that torso point became the second leg."""
+    H = 1521.0
+    P = {
+        k: np.array(v, float)
+        for k, v in {
+            "head": (0, 0, 1384), "neck": (0, 0, 1080), "junction": (0, 0, 743),
+            "l_hip": (-67, 0, 619), "l_knee": (-77, 10, 358), "l_ankle": (-75, 0, 91),
+            "l_toe": (-100, 120, 28), "r_hip": (67, 0, 619), "r_knee": (77, 10, 358),
+            "r_ankle": (75, 0, 91), "r_toe": (100, 120, 28), "l_sh": (-90, 0, 1030),
+            "l_el": (-300, 0, 968), "l_wr": (-450, 0, 888), "l_hand": (-540, 0, 800),
+            "r_sh": (90, 0, 1030), "r_el": (300, 0, 968), "r_wr": (450, 0, 888),
+            "r_hand": (540, 0, 800),
+        }.items()
+    }  # fmt: skip
+    chains = [
+        ("head", "neck", "junction"),
+        ("junction", "l_hip", "l_knee", "l_ankle", "l_toe"),
+        ("junction", "r_hip", "r_knee", "r_ankle", "r_toe"),
+        ("neck", "l_sh", "l_el", "l_wr", "l_hand"),
+        ("neck", "r_sh", "r_el", "r_wr", "r_hand"),
+    ]
+    lines = [
+        P[a] + np.linspace(0, 1, 20)[:, None] * (P[b] - P[a])
+        for ch in chains
+        for a, b in zip(ch[:-1], ch[1:], strict=True)
+    ]
+    pts = resample_polylines(lines, 15.0)
+    chest = int(np.argmin(np.linalg.norm(pts - [0, 0, 1047.0], axis=1)))
+    seg = segment_skeleton(pts, chest, np.array([0, 0, 1.0]), H, 15.0)
+    assert len(seg.legs) == 2 and len(seg.arms) == 2, seg.warnings
+    ends = sorted(
+        min(np.linalg.norm(leg.path[-1] - P[t]) for leg in seg.legs) for t in ("l_toe", "r_toe")
+    )
+    assert ends[1] < 20, ends  # each foot ends a leg
+    for arm in seg.arms:
+        assert min(np.linalg.norm(arm.path[-1] - P[h]) for h in ("l_hand", "r_hand")) < 20
+
+
+def test_a_hand_raised_above_the_head_is_not_the_spines_end():
+    """The spine is linked from the highest point, which a raised hand can be; a thin tip
+    (little volume around it) gives way to the highest thick tip above the torso, the head."""
+    j = dict(posed_body("a_pose").joints)
+    j["right_elbow"] = j["right_shoulder"] + [0.0, 0.0, 300.0]
+    j["right_wrist"] = j["right_elbow"] + [0.0, 0.0, 260.0]
+    assert j["right_wrist"][2] > j["head"][2] + 200
+    pts = resample_polylines(bone_polylines(j), 15.0)
+    torso = int(np.argmin(np.linalg.norm(pts - j["torso"], axis=1)))
+    up = np.array([0, 0, 1.0])
+    near_head = np.linalg.norm(pts - j["head"], axis=1) < 120
+    on_trunk = np.linalg.norm(pts[:, :2] - j["torso"][:2], axis=1) < 60
+    density = np.where(near_head | on_trunk, 0.9, 0.2)  # head and trunk thick, limbs thin
+    plain = segment_skeleton(pts, torso, up, 1750.0, 15.0)
+    assert np.linalg.norm(plain.spine.path[-1] - j["right_wrist"]) < 30  # the premise
+    seg = segment_skeleton(pts, torso, up, 1750.0, 15.0, density)
+    assert np.linalg.norm(seg.spine.path[-1] - j["head"]) < 30
+    hands = [
+        min(np.linalg.norm(arm.path[-1] - j[w]) for w in ("left_wrist", "right_wrist"))
+        for arm in seg.arms
+    ]
+    assert len(hands) == 2 and max(hands) < 30

@@ -288,3 +288,105 @@ def test_standing_shank_missing_from_the_volume_recovers_the_stature():
     assert extent < 0.8 * H  # the premise: the hull alone is far too short
     assert r.height > 0.88 * H
     assert np.linalg.norm(r.joints["left_ankle"] - body.joints["left_ankle"]) < 0.1 * H
+
+
+def _mesh_frame(family, pose_or_time, **kw):
+    """A mesh body (MakeHuman / CesiumMan) through the bench's carve and curve skeleton."""
+    from hullskel.worker.curve.streamlines import curve_skeleton
+    from hullskel.worker.params import parse_params
+    from hullskel.worker.pipeline import carve_stage
+    from hullskel.worker.synthetic.meshes import data_available, mesh_capture
+
+    if not data_available(family):
+        pytest.skip(f"shared {family} data absent")
+    cap = mesh_capture(family, pose_or_time, **kw)
+    hull = carve_stage(cap.rig, cap.silhouettes, parse_params({}))
+    sk = curve_skeleton(hull.occupancy, hull.origin, hull.voxel_size)
+    return cap, hull, sk.polylines
+
+
+def test_cesiumman_bind_pose_legs_are_legs_and_the_torso_is_low():
+    """CesiumMan (stylised: hips at 0.41 H, big head) has its centre of gravity at the
+    chest. The first torso point is there, so the second leg had to pass the first leg's
+    blocked pelvis and an arm was linked as a leg instead (torso 340 mm high, an ankle
+    1 m off); its short legs then overran their skeletons with the sheet's lengths."""
+    cap, hull, polylines = _mesh_frame("cesiumman", None, n_cameras=7, seed=1, yaw_deg=10.0)
+    r = rigid_skeleton(polylines, hull, cap.rig.up, {})
+    _check(r)
+    e = mpjpe(r.joints, cap.joints)
+    assert not [w for w in r.warnings if "arm" in w or "leg" in w], r.warnings
+    assert left_right_ok(r.joints, cap.joints)
+    assert e["torso"] < 120.0
+    for side in ("left", "right"):
+        for j in ("hip", "knee", "ankle"):
+            assert e[f"{side}_{j}"] < 100.0, (side, j, e[f"{side}_{j}"])
+        assert e[f"{side}_wrist"] < 150.0
+    assert e["head"] < 30.0  # measured from the skeleton's end (its head is 0.22 H tall)
+
+
+def test_standing_leg_is_measured_from_its_own_path():
+    """A leg standing on the floor: the ankle is where its path comes down to 0.039 H,
+    the knee splits hip-to-ankle as thigh to shank, whatever the sheet's lengths say. A
+    path that ends above the floor, or in a shank's section rather than a foot, is not
+    measured."""
+    from hullskel.worker.rigid.priors import ANKLE_HEIGHT, segment_lengths
+    from hullskel.worker.rigid.skeleton import _standing_leg
+
+    H, up = 1500.0, np.array([0.0, 0.0, 1.0])
+    hip, knee, ankle = np.array([0, 0, 600.0]), np.array([30, 0, 330.0]), np.array([0, 0, 58.5])
+    toe = np.array([160.0, 0, 20.0])
+    path = np.concatenate(
+        [
+            hip + np.linspace(0, 1, 30)[:, None] * (knee - hip),
+            knee + np.linspace(0, 1, 30)[1:, None] * (ankle - knee),
+            ankle + np.linspace(0, 1, 15)[1:, None] * (toe - ankle),
+        ]
+    )
+    L = segment_lengths(H)  # a 0.49 H leg; this one is 0.36 H
+
+    def foot(c, r):  # a foot 0.15 H long on the floor
+        x = np.linspace(-40.0, 190.0, 24)
+        return np.column_stack([x, np.zeros_like(x), np.full_like(x, 15.0)])
+
+    got = _standing_leg(path, hip, 0, up, 0.0, H, L, foot)
+    assert got is not None
+    k, a, _ = got
+    assert a[2] == pytest.approx(ANKLE_HEIGHT * H, abs=1.0)
+    assert np.linalg.norm(a - ankle) < 30.0
+    assert np.linalg.norm(k - knee) < 25.0
+    assert _standing_leg(path + [0, 0, 80.0], hip + [0, 0, 80.0], 0, up, 0.0, H, L, foot) is None
+
+    def section(c, r):  # a shank cut off by a view: 0.05 H across
+        x = np.linspace(-35.0, 35.0, 8)
+        return np.column_stack([x, np.zeros_like(x), np.full_like(x, 15.0)])
+
+    assert _standing_leg(path, hip, 0, up, 0.0, H, L, section) is None
+
+
+def test_real_capture_lateral_line_from_chest_and_upper_arms():
+    """Pose2Sim's 4-camera hull (a real person on one leg, the right arm raised): the
+    chest's section follows the cameras, so the chest alone mirrored this frame and put
+    the shoulders ~250 mm off; the upper arms' line averaged in gets left and right."""
+    import json
+
+    from hullskel.worker.hull.camera import parse_rig
+    from hullskel.worker.io.silhouettes import decode_silhouettes
+    from hullskel.worker.pipeline import run_frame
+
+    root = Path(__file__).resolve().parents[3].parent / "shared" / "data"
+    data = root / "pose2sim_demo_singleperson" / "silhouettes_mediapipe"
+    if not (data / "f045").is_dir():
+        pytest.skip("shared Pose2Sim demo absent")
+    rig = parse_rig(json.loads((data / "rig.json").read_text()))
+    ref = json.loads((data / "reference_mediapipe_triangulated.json").read_text())["f045"]
+    pngs = {c.name: (data / "f045" / f"{c.name}.png").read_bytes() for c in rig.cameras}
+    res = run_frame(rig, decode_silhouettes(rig, pngs), {"fit": False})
+    pairs = [(f"left_{j}", f"right_{j}") for j in ("hip", "knee", "ankle", "wrist")]
+
+    def dist(a, b):
+        return float(np.linalg.norm(np.asarray(res["joints"][a]) - np.asarray(ref[b])))
+
+    same = np.mean([dist(a, a) + dist(b, b) for a, b in pairs]) / 2
+    swap = np.mean([dist(a, b) + dist(b, a) for a, b in pairs]) / 2
+    assert same < 0.5 * swap, (same, swap)
+    assert same < 150.0
