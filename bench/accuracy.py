@@ -427,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.fill_holes is not None:
         frame_params["fill_holes"] = args.fill_holes
 
-    # (skeleton, lengths, group, errors|None, lr_ok, ms, error, bias|None, family)
+    # (skeleton, lengths, group, errors|None, lr_ok, ms, error, bias|None, family[, confidence])
     records = []
     summary: dict = {}  # --json
     stage_times: dict[str, list[dict]] = {}  # family -> timings_ms of every "ours" run
@@ -483,7 +483,7 @@ def main(argv: list[str] | None = None) -> int:
                 e = mpjpe(r.joints, truth)
                 ok = left_right_ok(r.joints, truth)
                 bias = body_bias(r.joints, truth, cap.rig.up)
-                records.append((sk, given, group, e, ok, ms, None, bias, fam))
+                records.append((sk, given, group, e, ok, ms, None, bias, fam, r.confidence))
                 if args.verbose:
                     pose = kw.get("pose", kw.get("pose_or_time"))
                     print(
@@ -497,6 +497,7 @@ def main(argv: list[str] | None = None) -> int:
         if fr:
             _report(fr, fam)
             _report_bias(fr, fam)
+            _report_confidence(fr, fam)
         ts = stage_times.get(fam)
         if ts:
             fit = [t["fit"] for t in ts if "fit" in t]
@@ -545,6 +546,9 @@ def _summary(records) -> dict:
                 cell["lr"] = round(float(np.mean([r[4] for r in gr if not r[1]])), 3)
                 cell["all15"] = round(len(ok) / max(cell["frames"], 1), 3)
         out["groups"][g] = cell
+    rc = confidence_rank_correlation(records)
+    if rc:
+        out["confidence_rank_correlation"] = rc
     up = [
         r
         for r in records
@@ -611,6 +615,37 @@ def _report(records, family: str = "generator") -> None:
     fails = [r for r in records if r[6]]
     for r in fails[:10]:
         print(f"failed [{family}]: {r[0]} {r[2]}: {r[6]}")
+
+
+def confidence_rank_correlation(records) -> dict[str, float | int] | None:
+    """Spearman's rank correlation of confidence and error (ours, estimated lengths): per
+    frame (mean joint confidence against MPJPE) and per joint (pooled over frames).  A
+    confidence that means something is lower where the error is higher: rho < 0."""
+    from scipy.stats import spearmanr
+
+    rs = [r for r in records if r[0] == "ours" and not r[1] and r[3] is not None and len(r) > 9]
+    if len(rs) < 3:
+        return None
+    conf = [r[9].get("joints") or {} for r in rs]
+    frame_c = [np.mean([float(c[n]) for n in JOINT_NAMES if n in c]) for c in conf]
+    frame_e = [np.mean(list(r[3].values())) for r in rs]
+    joint_c = [float(c[n]) for c in conf for n in JOINT_NAMES if n in c]
+    joint_e = [r[3][n] for r, c in zip(rs, conf, strict=True) for n in JOINT_NAMES if n in c]
+    out: dict[str, float | int] = {"frames": len(rs)}
+    for key, (c, e) in (("frame_rho", (frame_c, frame_e)), ("joint_rho", (joint_c, joint_e))):
+        rho = spearmanr(c, e).statistic if np.ptp(c) > 0 and np.ptp(e) > 0 else math.nan
+        out[key] = round(float(rho), 3)
+    return out
+
+
+def _report_confidence(records, family: str = "generator") -> None:
+    rc = confidence_rank_correlation(records)
+    if rc:
+        print(
+            f"confidence vs error [family: {family}] (Spearman, ours, est. lengths; < 0 is "
+            f"good): per frame {rc['frame_rho']:+.2f}, per joint {rc['joint_rho']:+.2f} "
+            f"over {rc['frames']} frames"
+        )
 
 
 def _report_bias(records, family: str = "generator") -> None:
