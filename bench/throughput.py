@@ -20,6 +20,13 @@ serialisation a real cluster adds, but not a network.
 
 Prints a table and writes JSON (``--out``).  Scaling efficiency = fps(n) / (n * fps(1)).
 On a machine with fewer cores than workers the efficiency says more about the machine.
+Per run it also prints (``cpu`` in the JSON) each job's median wall and CPU time inside
+its worker (all the worker's threads) and the worker's thread count, the frame rate the
+workers' CPU alone allows (``workers * 1000 / cpu_ms``), the parent process's CPU share of
+the wall time and the load average: CPU well above wall means a worker runs more threads
+than its share of cores, wall well above CPU that the cores were busy with something else
+(other processes, or the other worker), and a parent near 100 % that the service side
+serialises the jobs.
 """
 
 from __future__ import annotations
@@ -103,13 +110,30 @@ def make_frames(folders: list[Path]) -> list[dict[str, Any]]:
 
 def run_job_counted(payload: dict, progress: Any = None) -> dict:
     """``hullskel.worker.pipeline.run_job`` plus ``spectrum_cache``: the worker's
-    kernel-spectrum cache counters after this frame (a bench job, not the service's)."""
+    kernel-spectrum cache counters after this frame (a bench job, not the service's);
+    ``bench_cpu``: the job's wall and CPU milliseconds (all the worker's threads) and the
+    worker's thread count, which tell a worker that oversubscribes its cores (CPU above
+    wall) from a machine that is simply busy (wall above CPU)."""
     from hullskel.worker.curve.field import spectrum_cache_info
     from hullskel.worker.pipeline import run_job
 
+    wall, cpu = time.perf_counter(), time.process_time()
     result = run_job(payload, progress=progress)
+    result["bench_cpu"] = {
+        "wall_ms": (time.perf_counter() - wall) * 1e3,
+        "cpu_ms": (time.process_time() - cpu) * 1e3,
+        "threads": _thread_count(),
+    }
     result["spectrum_cache"] = spectrum_cache_info()
     return result
+
+
+def _thread_count() -> int:
+    """Threads of this process (Linux; 0 where /proc is not there)."""
+    try:
+        return len(os.listdir("/proc/self/task"))
+    except OSError:
+        return 0
 
 
 def warm_up() -> None:
@@ -134,6 +158,22 @@ def stage_stats(results: list[dict]) -> dict[str, dict[str, float]]:
             "p90": round(float(np.percentile(v, 90)), 1),
         }
         for k, v in stages.items()
+    }
+
+
+def cpu_stats(results: list[dict]) -> dict[str, Any] | None:
+    """Medians of the jobs' wall and CPU ms in the worker, the most threads a worker had,
+    and the frame rate the workers' CPU alone allows (``workers * 1000 / cpu_ms``, set by
+    :func:`measure`): a measured rate well below it means the cores were shared."""
+    import numpy as np
+
+    rows = [r["bench_cpu"] for r in results if "bench_cpu" in r]
+    if not rows:
+        return None
+    return {
+        "wall_ms": round(float(np.median([r["wall_ms"] for r in rows])), 1),
+        "cpu_ms": round(float(np.median([r["cpu_ms"] for r in rows])), 1),
+        "max_threads": max(r["threads"] for r in rows),
     }
 
 
@@ -219,7 +259,12 @@ def measure(
         startup = time.perf_counter() - t0
         try:
             _, warm = run_round(executor, frames[:workers], params, "warm")
+            # the parent's own CPU over the timed round: submitting, unpickling and
+            # waking futures (a serialising parent would show here, near wall)
+            parent0, load0 = time.process_time(), os.getloadavg()[0]
             wall, outcomes = run_round(executor, frames[workers:], params, "run")
+            parent_cpu = time.process_time() - parent0
+            load1 = os.getloadavg()[0]
         finally:
             executor.shutdown()
             if client is not None:
@@ -241,9 +286,19 @@ def measure(
         "job_ms_mean": round(sum(job_ms) / max(1, len(job_ms)), 1),
         "stages_ms": stage_stats(results),
         "spectrum_cache": cache_rate(results, warm_results),
+        "cpu": _cpu_row(cpu_stats(results), workers, parent_cpu, wall, (load0, load1)),
         "startup_s": round(startup, 1),
         "workers_used": sorted({str(o["worker"]) for o in outcomes}),
     }
+
+
+def _cpu_row(stats: dict | None, workers: int, parent_cpu: float, wall: float, load) -> dict:
+    out = dict(stats or {})
+    if stats and stats["cpu_ms"] > 0:
+        out["cpu_bound_fps"] = round(workers * 1e3 / stats["cpu_ms"], 2)
+    out["parent_cpu_share"] = round(parent_cpu / wall, 3) if wall > 0 else None
+    out["load_avg"] = [round(v, 2) for v in load]
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -304,6 +359,15 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(f"\n{r['executor']} x{r['workers']}: median / p90 ms per stage; spectrum cache {hit}")
         print("  " + "  ".join(f"{k} {v['median']}/{v['p90']}" for k, v in r["stages_ms"].items()))
+        c = r.get("cpu") or {}
+        if "cpu_ms" in c:
+            print(
+                f"  per job in the worker: wall {c['wall_ms']} ms, CPU {c['cpu_ms']} ms "
+                f"(medians), up to {c['max_threads']} threads; the workers' CPU allows "
+                f"{c.get('cpu_bound_fps', '-')} frames/s; parent CPU "
+                f"{100 * (c['parent_cpu_share'] or 0):.0f}% of the wall; load average "
+                f"{c['load_avg'][0]} -> {c['load_avg'][1]}"
+            )
     if args.out:
         args.out.write_text(
             json.dumps(

@@ -49,10 +49,14 @@ def _direct_kernel(points, cx, cy, cz, force_order, out, i):
     out[i, 2] = sz
 
 
-_point_sum = njit(cache=True, fastmath=True, inline="always")(_direct_kernel)
+# error_model="numpy" on these and their callers: the default ("python") error model
+# checks every division for a zero divisor, and that check alone kept the loops scalar
+# (1.7 ns a pair against 0.3-0.6 vectorised; the division by 0 it guards against is
+# never taken, the r2 > 0 select drops it)
+_point_sum = njit(cache=True, fastmath=True, error_model="numpy", inline="always")(_direct_kernel)
 
 
-@njit(cache=True, parallel=True, fastmath=True)
+@njit(cache=True, parallel=True, fastmath=True, error_model="numpy")
 def _direct_parallel(points, cx, cy, cz, force_order):
     out = np.zeros((points.shape[0], 3))
     for i in prange(points.shape[0]):
@@ -60,7 +64,7 @@ def _direct_parallel(points, cx, cy, cz, force_order):
     return out
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def _direct_serial(points, cx, cy, cz, force_order):
     out = np.zeros((points.shape[0], 3))
     for i in range(points.shape[0]):
@@ -120,10 +124,12 @@ def _prefix_kernel32(px, py, pz, cx, cy, cz, n_charges, force_order):
     return sx, sy, sz
 
 
-_prefix_sum32 = njit(cache=True, fastmath=True, inline="always")(_prefix_kernel32)
+_prefix_sum32 = njit(cache=True, fastmath=True, error_model="numpy", inline="always")(
+    _prefix_kernel32
+)
 
 
-@njit(cache=True, parallel=True, fastmath=True)
+@njit(cache=True, parallel=True, fastmath=True, error_model="numpy")
 def _prefix_parallel32(points, cx, cy, cz, counts, chunks, force_order):
     out = np.zeros((points.shape[0], 3))
     for k in prange(chunks.shape[0] - 1):
@@ -137,7 +143,7 @@ def _prefix_parallel32(points, cx, cy, cz, counts, chunks, force_order):
     return out
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def _prefix_serial32(points, cx, cy, cz, counts, force_order):
     out = np.zeros((points.shape[0], 3))
     for i in range(points.shape[0]):
@@ -277,6 +283,66 @@ def unit_divergence(vectors: np.ndarray, inside: np.ndarray) -> np.ndarray:
     return out
 
 
+@njit(cache=True)
+def unit_divergence_at(vectors, inside, pts, lo):
+    """:func:`unit_divergence` visiting only the object voxels ``pts`` (padded box indices
+    ``1 .. n``, as :func:`box_coordinates` gives them) of a box whose voxel 0 is ``lo``
+    ``(z, y, x)`` in the grid: the same values, without scanning the empty grid (an object
+    is a few per cent of its grid)."""
+    nz, ny, nx = inside.shape
+    out = np.zeros((nz, ny, nx), dtype=np.float32)
+    for i in range(pts.shape[0]):
+        z = pts[i, 0] - 1 + lo[0]
+        y = pts[i, 1] - 1 + lo[1]
+        x = pts[i, 2] - 1 + lo[2]
+        if z < 1 or z >= nz - 1 or y < 1 or y >= ny - 1 or x < 1 or x >= nx - 1:
+            continue
+        if not (
+            inside[z, y, x]
+            and inside[z, y, x - 1]
+            and inside[z, y, x + 1]
+            and inside[z, y - 1, x]
+            and inside[z, y + 1, x]
+            and inside[z - 1, y, x]
+            and inside[z + 1, y, x]
+        ):
+            continue
+        d = (
+            vectors[z, y, x + 1, 0]
+            - vectors[z, y, x - 1, 0]
+            + vectors[z, y + 1, x, 1]
+            - vectors[z, y - 1, x, 1]
+            + vectors[z + 1, y, x, 2]
+            - vectors[z - 1, y, x, 2]
+        )
+        out[z, y, x] = 0.5 * d
+    return out
+
+
+@njit(cache=True)
+def occupied_bounds(occ):
+    """Half-open bounds ``(z0, z1, y0, y1, x0, x1)`` of the True voxels of ``occ`` in one
+    pass (three ``any`` reductions read the grid three times); ``z0 = -1`` when empty."""
+    nz, ny, nx = occ.shape
+    b = np.array([-1, -1, ny, -1, nx, -1], dtype=np.int64)
+    for z in range(nz):
+        for y in range(ny):
+            for x in range(nx):
+                if occ[z, y, x]:
+                    if b[0] < 0:
+                        b[0] = z
+                    b[1] = z + 1
+                    b[2] = min(b[2], y)
+                    b[3] = max(b[3], y + 1)
+                    b[4] = min(b[4], x)
+                    break
+            for x in range(nx - 1, -1, -1):
+                if occ[z, y, x]:
+                    b[5] = max(b[5], x + 1)
+                    break
+    return b
+
+
 @njit(cache=True, parallel=True)
 def spectral_product(qhat, octant, comp, out):
     """``out = qhat * K_comp`` with ``K_comp = -i * A`` folded from its octant.
@@ -385,6 +451,36 @@ def alias_correction(points, charges, half, length, force_order):
     )
 
 
+def add_alias_correction(fx, fy, fz, points, charges, half, length, force_order):
+    """:func:`alias_correction` added in place to the raw component grids ``fx, fy, fz``
+    (float32 or float64 box grids; ``points`` are padded indices ``1 .. n`` of them).
+
+    The same float32 sums, added to each grid voxel once as :func:`alias_correction`
+    returns them, without gathering the touched rows in numpy (that cost a third of the
+    correction on human boxes).
+    """
+    pts = np.ascontiguousarray(points, dtype=np.int64)
+    corr = alias_correction(pts, charges, half, length, force_order)
+    _add_rows(fx, fy, fz, pts, corr)
+
+
+@njit(cache=True)
+def _add_rows(fx, fy, fz, pts, corr):
+    """``f*[p - 1] += corr`` (in the grid's dtype) at the points whose row is not all 0."""
+    for i in range(pts.shape[0]):
+        cz = corr[i, 0]
+        cy = corr[i, 1]
+        cx = corr[i, 2]
+        if cz == 0.0 and cy == 0.0 and cx == 0.0:
+            continue
+        z = pts[i, 0] - 1
+        y = pts[i, 1] - 1
+        x = pts[i, 2] - 1
+        fx[z, y, x] += fx.dtype.type(cx)
+        fy[z, y, x] += fy.dtype.type(cy)
+        fz[z, y, x] += fz.dtype.type(cz)
+
+
 @njit(cache=True, parallel=True)
 def _alias_correction(points, charges, half, length, force_order):
     m = points.shape[0]
@@ -395,41 +491,82 @@ def _alias_correction(points, charges, half, length, force_order):
     big = np.float32(1e30)
     half32 = half.astype(np.float32)
     length32 = length.astype(np.float32)
+    cand = np.empty(m, dtype=np.int64)
+    cz = np.empty(nc, dtype=np.float32)
+    cy = np.empty(nc, dtype=np.float32)
+    cx = np.empty(nc, dtype=np.float32)
     for axis in range(3):
+        h = half[axis]
         lo = charges[:, axis].min()
         hi = charges[:, axis].max()
-        if points[:, axis].max() - lo < half[axis] and hi - points[:, axis].min() < half[axis]:
-            continue  # no pair that far apart on this axis
+        # Only the points with a charge half a period away take part: on a human box a
+        # few thousand of ~25k (head and feet, hands), and visiting the others cost
+        # more than the pairs themselves.
+        k = _alias_candidates(points, axis, h, lo, hi, cand)
+        if k == 0:
+            continue
+        starts = _sort_charges(charges, axis, lo, hi, cz, cy, cx)
         skip = np.empty(2, dtype=np.float32)
         skip[0] = half32[0] if axis >= 1 else big
         skip[1] = half32[1] if axis >= 2 else big
-        order = np.argsort(charges[:, axis], kind="mergesort")
-        cz = charges[order, 0].astype(np.float32)
-        cy = charges[order, 1].astype(np.float32)
-        cx = charges[order, 2].astype(np.float32)
-        key = charges[order, axis]
-        # starts[v - lo]: first sorted charge whose coordinate is >= v
-        starts = np.searchsorted(key, np.arange(lo, hi + 2))
-        for i in prange(m):
+        for t in prange(k):
             _alias_point(
-                points, i, axis, lo, hi, starts, cz, cy, cx, skip, half, half32, length32,
+                points, cand[t], axis, h, lo, starts, cz, cy, cx, skip, half32, length32,
                 force_order, out,
             )  # fmt: skip
     return out
 
 
 @njit(cache=True)
+def _alias_candidates(points, axis, h, lo, hi, cand):
+    """Indices (into ``cand``) of the points with a charge at least ``h`` away on ``axis``
+    (charge coordinates span ``lo .. hi``); returns how many."""
+    k = 0
+    for i in range(points.shape[0]):
+        pa = points[i, axis]
+        if pa - h >= lo or pa + h <= hi:
+            cand[k] = i
+            k += 1
+    return k
+
+
+@njit(cache=True)
+def _sort_charges(charges, axis, lo, hi, cz, cy, cx):
+    """Counting sort of the charges by their ``axis`` coordinate (small integers ``lo ..
+    hi``; stable, so the sums' order is that of a stable sort) into the float32 columns
+    ``cz, cy, cx``.  Returns ``starts``: ``starts[v - lo]`` is the first sorted charge
+    whose coordinate is ``>= v`` (``v = lo .. hi + 1``)."""
+    nc = charges.shape[0]
+    nv = hi - lo + 1
+    starts = np.zeros(nv + 1, dtype=np.int64)
+    for j in range(nc):
+        starts[charges[j, axis] - lo + 1] += 1
+    for v in range(nv):
+        starts[v + 1] += starts[v]
+    fill = starts[:nv].copy()
+    for j in range(nc):
+        v = charges[j, axis] - lo
+        s = fill[v]
+        fill[v] = s + 1
+        cz[s] = charges[j, 0]
+        cy[s] = charges[j, 1]
+        cx[s] = charges[j, 2]
+    return starts
+
+
+@njit(cache=True)
 def _alias_point(
-    points, i, axis, lo, hi, starts, cz, cy, cx, skip, half, half32, length32, force_order, out
+    points, i, axis, h, lo, starts, cz, cy, cx, skip, half32, length32, force_order, out
 ):
-    """The pairs of point ``i`` beyond half a period on ``axis``: charges at coordinate
-    ``<= p - L/2`` and ``>= p + L/2``, two runs of the sorted list."""
+    """The pairs of point ``i`` beyond half a period (``h``) on ``axis``: charges at
+    coordinate ``<= p - h`` and ``>= p + h``, two runs of the sorted list."""
     nc = cz.shape[0]
+    nv = starts.shape[0] - 1
     pa = points[i, axis]
-    e = pa - half[axis] + 1 - lo
-    end = 0 if e <= 0 else (nc if e > hi + 1 - lo else starts[e])
-    b = pa + half[axis] - lo
-    begin = nc if b > hi - lo else (0 if b <= 0 else starts[b])
+    e = pa - h + 1 - lo
+    end = 0 if e <= 0 else (nc if e >= nv else starts[e])
+    b = pa + h - lo
+    begin = nc if b >= nv else (0 if b <= 0 else starts[b])
     pz = np.float32(points[i, 0])
     py = np.float32(points[i, 1])
     px = np.float32(points[i, 2])

@@ -84,6 +84,8 @@ def candidate_cells(vectors: np.ndarray, inside: np.ndarray) -> np.ndarray:
     for z in range(nz - 1):
         for y in range(ny - 1):
             for x in range(nx - 1):
+                if not inside[z, y, x]:  # most of the grid: one read instead of eight
+                    continue
                 ok = True
                 for dz in range(2):
                     for dy in range(2):
@@ -245,16 +247,66 @@ def _locate_all(vectors, cells, depth, iters, tol):
 
 def classify(jacobian: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
     """Kind, eigenvalues (descending real part) and eigenvectors of one (3, 3) Jacobian."""
-    w, v = np.linalg.eig(np.asarray(jacobian, dtype=np.float64))
-    order = np.argsort(-w.real, kind="stable")
-    w, v = w[order].astype(np.complex128), v[:, order].astype(np.complex128)
-    if np.all(w.real < 0):
-        kind = ATTRACTING
-    elif np.all(w.real > 0):
-        kind = REPELLING
-    else:
-        kind = SADDLE
-    return kind, w, v
+    kinds, w, v = classify_all(np.asarray(jacobian, dtype=np.float64)[None])
+    return int(kinds[0]), w[0], v[0]
+
+
+def classify_all(jacobians: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`classify` of a stack of (3, 3) Jacobians at once.
+
+    One ``np.linalg.eig`` call over the stack (the same LAPACK routine per matrix, so the
+    same values as one call each) instead of a Python-level call per point, which cost
+    as much as locating the points.
+
+    Parameters
+    ----------
+    jacobians : (K, 3, 3) float
+        Per voxel.
+
+    Returns
+    -------
+    kinds : (K,) int8
+    eigenvalues : (K, 3) complex128
+        Sorted by descending real part (stable).
+    eigenvectors : (K, 3, 3) complex128
+        ``eigenvectors[k, :, j]`` belongs to ``eigenvalues[k, j]``.
+    """
+    jac = np.asarray(jacobians, dtype=np.float64).reshape(-1, 3, 3)
+    if len(jac) == 0:
+        empty = np.zeros((0, 3), dtype=np.complex128)
+        return np.zeros(0, dtype=np.int8), empty, np.zeros((0, 3, 3), dtype=np.complex128)
+    w, v = np.linalg.eig(jac)
+    order = np.argsort(-w.real, axis=1, kind="stable")
+    w = np.take_along_axis(w, order, axis=1).astype(np.complex128)
+    v = np.take_along_axis(v, order[:, None, :], axis=2).astype(np.complex128)
+    kinds = np.full(len(jac), SADDLE, dtype=np.int8)
+    kinds[np.all(w.real < 0, axis=1)] = ATTRACTING
+    kinds[np.all(w.real > 0, axis=1)] = REPELLING
+    return kinds, w, v
+
+
+@njit(cache=True)
+def _merge(pos: np.ndarray, merge_distance: float) -> np.ndarray:
+    """Indices of the points (in order) farther than ``merge_distance`` from every
+    earlier kept one: the greedy rule of :func:`critical_points`, compiled (in Python
+    it was a ``np.linalg.norm`` call per pair, the stage's largest cost)."""
+    k = pos.shape[0]
+    keep = np.empty(k, dtype=np.int64)
+    n = 0
+    for i in range(k):
+        ok = True
+        for m in range(n):
+            j = keep[m]
+            d0 = pos[i, 0] - pos[j, 0]
+            d1 = pos[i, 1] - pos[j, 1]
+            d2 = pos[i, 2] - pos[j, 2]
+            if np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) < merge_distance:
+                ok = False
+                break
+        if ok:
+            keep[n] = i
+            n += 1
+    return keep[:n]
 
 
 def critical_points(
@@ -290,15 +342,8 @@ def critical_points(
     cells = candidate_cells(vec, np.asarray(inside, dtype=bool))
     pos, jacs, found = _locate_all(vec, cells, depth, newton_iterations, tol)
     pos, jacs = pos[found], jacs[found]
-    keep: list[int] = []
-    for i in range(pos.shape[0]):
-        if all(np.linalg.norm(pos[i] - pos[j]) >= merge_distance for j in keep):
-            keep.append(i)
-    kinds = np.zeros(len(keep), dtype=np.int8)
-    vals = np.zeros((len(keep), 3), dtype=np.complex128)
-    vecs = np.zeros((len(keep), 3, 3), dtype=np.complex128)
-    for n, i in enumerate(keep):
-        kinds[n], vals[n], vecs[n] = classify(jacs[i])
+    keep = _merge(np.ascontiguousarray(pos), float(merge_distance))
+    kinds, vals, vecs = classify_all(jacs[keep])
     return CriticalPoints(
         positions=pos[keep].reshape(-1, 3), kinds=kinds, eigenvalues=vals, eigenvectors=vecs
     )

@@ -34,6 +34,13 @@ The FFT form is fast on a stream of distinct frames:
   human box), and :func:`~hullskel.worker.curve._field_kernels.spectral_product` folds
   it while multiplying.  The cache is an LRU bounded in bytes with hit/miss counters
   (:func:`spectrum_cache_info`).
+- *Pruned.*  The transforms skip what no object voxel needs: the forward x pass runs only
+  on the rows holding a charge and the inverse x passes only on the rows holding an
+  object voxel (each about a third of a human box's rows; the field is 0 on the others),
+  the inverse keeps only the box along z and y, and the forward pads once and transforms
+  in place.  The correction visits only the voxels that have a pair half a period away.
+- *Threads.*  ``scipy.fft`` runs on as many threads as Numba (at most 2), so a process-pool
+  worker capped to one thread (``NUMBA_NUM_THREADS``) runs one FFT thread, not two.
 - *float32.*  The transforms and the correction run in float32: against the float64
   direct sum the direction error is about 0.0004 degree on 128-voxel human hulls
   (bench/skeleton.py prints it), well under the 0.1 degree bound; ``dtype="float64"`` is
@@ -58,18 +65,20 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numba
 import numpy as np
 import scipy.fft as sfft
 from hullskel.worker.curve._field_kernels import (
-    alias_correction,
+    add_alias_correction,
     box_coordinates,
     direct_field_sum,
     normalise_at,
     normalise_masked,  # noqa: F401 - re-exported (tests normalise raw components with it)
+    occupied_bounds,
     prefix_field_sum32,
     scatter_unit,
     spectral_product,
-    unit_divergence,
+    unit_divergence_at,
 )
 
 #: Cost model of :func:`choose_method` (seconds), fitted to bench/skeleton.py runs on the
@@ -86,9 +95,11 @@ FFT_S_FIXED = 3.0e-4
 DIRECT32_S_PER_PAIR = 0.2e-9
 #: The exact correction of the FFT's aliased pairs (:func:`fft_plan`) costs about this
 #: much per pair (a float32 SIMD sum over sorted runs with a dozen more operations than
-#: the direct sum's; fitted on bench/skeleton.py's stream: 2e-9 to 8e-9 gave the same
-#: median within 5 %).
-ALIAS_S_PER_PAIR = 3.5e-9
+#: the direct sum's).  Fitted, with :data:`FFT_S_PER_PLOGP`, on one thread over the FFT
+#: lengths next to the chosen ones on 14 hulls of bench/skeleton.py's stream (1.95e-9 to
+#: 2.0e-9, FFT 0.67e-9 to 0.71e-9 per ``P log2 P``); the correction only visits the
+#: points with a pair that far apart, so it has no per-voxel cost to model.
+ALIAS_S_PER_PAIR = 2.0e-9
 #: :func:`choose_method` takes the split form only when its predicted cost is below this
 #: share of the whole-box FFT's: the model is rough (the direct sum suffers more than the
 #: FFT when the cores are busy), and a near tie is not worth leaving the plain FFT for.
@@ -99,7 +110,17 @@ SPLIT_GAIN = 0.6
 #: hull of bench/skeleton.py's stream, the kick and crouch boxes included.
 SPLIT_MIN_S = 0.15
 
-_WORKERS = max(1, min(2, os.cpu_count() or 1))
+
+def _fft_workers() -> int:
+    """Threads for each ``scipy.fft`` call: Numba's thread count, at most 2.
+
+    scipy's threads answer to no environment variable, so without this each process-pool
+    worker (capped by ``NUMBA_NUM_THREADS`` to ``cores // workers``) would still run
+    two FFT threads, and two workers on two cores would fight over them.  Numba's count
+    is the worker's cap (``numba.set_num_threads`` included); more than 2 threads gain
+    little on boxes this small.
+    """
+    return max(1, min(2, numba.get_num_threads()))
 
 
 @dataclass(frozen=True)
@@ -286,6 +307,7 @@ def _octant_spectra(padded: tuple[int, int, int], force_order: int, dtype: str) 
     ``(x, y, z)``, frequencies ``0 .. L / 2`` per axis.
     """
     half = [length // 2 for length in padded]
+    workers = _fft_workers()
     dz = np.arange(half[0] + 1, dtype=np.float64)[:, None, None]
     dy = np.arange(half[1] + 1, dtype=np.float64)[None, :, None]
     dx = np.arange(half[2] + 1, dtype=np.float64)[None, None, :]
@@ -300,11 +322,11 @@ def _octant_spectra(padded: tuple[int, int, int], force_order: int, dtype: str) 
             if axis == odd:  # frequencies 1 .. L/2 - 1; 0 and L/2 are 0
                 inner = [slice(None)] * 3
                 inner[axis] = slice(1, half[axis])
-                s = sfft.dst(t[tuple(inner)], type=1, axis=axis, workers=_WORKERS)
+                s = sfft.dst(t[tuple(inner)], type=1, axis=axis, workers=workers)
                 t = np.zeros_like(t)
                 t[tuple(inner)] = s
             else:
-                t = sfft.dct(t, type=1, axis=axis, overwrite_x=True, workers=_WORKERS)
+                t = sfft.dct(t, type=1, axis=axis, overwrite_x=True, workers=workers)
         out[c] = t
     out.setflags(write=False)
     return out
@@ -412,18 +434,40 @@ def warm_spectra(
 # --------------------------------------------------------------------------- FFT form
 
 
-def _forward(q: np.ndarray, padded: tuple[int, int, int]) -> np.ndarray:
-    """Zero-padded rfft of ``q`` one axis at a time (pruned: zero rows are not transformed)."""
-    a = sfft.rfft(q, n=padded[2], axis=2, workers=_WORKERS)
-    a = sfft.fft(a, n=padded[1], axis=1, overwrite_x=True, workers=_WORKERS)
-    return sfft.fft(a, n=padded[0], axis=0, overwrite_x=True, workers=_WORKERS)
+def _forward(q: np.ndarray, padded: tuple[int, int, int], dtype: str, workers: int) -> np.ndarray:
+    """Zero-padded rfft of the charge indicator ``q`` (bool) one axis at a time, pruned:
+    the x pass transforms only the rows ``(z, y)`` that hold a charge (about a third of a
+    human box's), the other rows of its output are 0 as their transform would be."""
+    nz = q.shape[0]
+    cdtype = np.complex64 if dtype == "float32" else np.complex128
+    rz, ry = np.nonzero(q.any(axis=2))
+    # one zero-padded array for all three passes, transformed in place: padding by
+    # ``n=`` would copy the whole spectrum once more per axis (a fifth of this function)
+    a = np.zeros((padded[0], padded[1], padded[2] // 2 + 1), dtype=cdtype)
+    a[rz, ry] = sfft.rfft(q[rz, ry].astype(dtype), n=padded[2], axis=1, workers=workers)
+    top = a[:nz]  # the y pass only where the charges' planes are
+    got = sfft.fft(top, axis=1, overwrite_x=True, workers=workers)
+    if not np.may_share_memory(got, a):
+        top[...] = got
+    return sfft.fft(a, axis=0, overwrite_x=True, workers=workers)
 
 
-def _inverse_kept(g: np.ndarray, out: tuple[slice, slice, slice], padded) -> np.ndarray:
-    """Inverse of :func:`_forward` computing only the ``out`` region (pruned)."""
-    g = sfft.ifft(g, axis=0, overwrite_x=True, workers=_WORKERS)[out[0]]
-    g = sfft.ifft(g, axis=1, overwrite_x=True, workers=_WORKERS)[:, out[1]]
-    return sfft.irfft(g, n=padded[2], axis=2, workers=_WORKERS)[:, :, out[2]]
+def _inverse_kept(
+    g: np.ndarray, out: tuple[slice, slice, slice], rows: tuple, padded, workers
+) -> np.ndarray:
+    """Inverse of :func:`_forward` computing only the ``out`` region (pruned): z and y in
+    ``out``, and the last (x) pass only on ``rows`` (``(z, y)`` index arrays into the
+    region: the rows that hold an object voxel, a third of a human box's).
+
+    Returns the region, 0 on the rows left out.
+    """
+    rz, ry = rows
+    g = sfft.ifft(g, axis=0, overwrite_x=True, workers=workers)[out[0]]
+    g = sfft.ifft(g, axis=1, overwrite_x=True, workers=workers)
+    r = sfft.irfft(g[rz, ry + out[1].start], n=padded[2], axis=1, workers=workers)
+    f = np.zeros((g.shape[0], out[1].stop - out[1].start, out[2].stop - out[2].start), r.dtype)
+    f[rz, ry] = r[:, out[2]]
+    return f
 
 
 def _fft_conv(
@@ -431,23 +475,22 @@ def _fft_conv(
 ) -> list[np.ndarray]:
     """Raw field ``[fx, fy, fz]`` of the charges ``b.q`` on the box ``b.occ`` (padded
     index ``1 .. n``): circular FFT convolution with period ``padded`` plus the exact
-    correction of the aliased pairs at object voxels."""
+    correction of the aliased pairs at object voxels.  0 on the box's rows ``(z, y)``
+    without an object voxel (nothing reads the field there)."""
     spectra = _SPECTRA.get(padded, force_order, dtype)
-    ctype = np.complex64 if dtype == "float32" else np.complex128
-    qhat = _forward(b.q.astype(dtype), padded)
+    workers = _fft_workers()
+    qhat = _forward(b.q, padded, dtype, workers)
     out = tuple(slice(1, n + 1) for n in b.occ.shape)
+    rows = np.nonzero(b.occ.any(axis=2))
     comps = []
-    buf = np.empty(qhat.shape, dtype=ctype)
+    buf = np.empty_like(qhat)
     for c in range(3):
         spectral_product(qhat, spectra[c], c, buf)
-        comps.append(_inverse_kept(buf, out, padded))  # a new array: buf is free again
+        comps.append(_inverse_kept(buf, out, rows, padded, workers))  # buf is free again
     half = np.array([length // 2 for length in padded], dtype=np.int64)
     if any(h <= n for h, n in zip(half, b.occ.shape, strict=True)):  # |d| reaches n
-        corr = alias_correction(b.pts, b.chs, half, np.asarray(padded), force_order)
-        hit = np.flatnonzero(corr.any(axis=1))
-        z, y, x = (b.pts[hit, a] - 1 for a in range(3))
-        for c, axis in enumerate((2, 1, 0)):
-            comps[c][z, y, x] += corr[hit, axis].astype(dtype)
+        fx, fy, fz = comps
+        add_alias_correction(fx, fy, fz, b.pts, b.chs, half, np.asarray(padded), force_order)
     return comps
 
 
@@ -713,7 +756,7 @@ def repulsive_field(
     charges = b.chs[:, ::-1] - 1 + lo
     return Field(
         vectors=vectors,
-        divergence=unit_divergence(vectors, occ),
+        divergence=unit_divergence_at(vectors, occ, b.pts, start),
         inside=occ,
         charges=charges.astype(np.int64),
         force_order=int(force_order),
@@ -723,9 +766,7 @@ def repulsive_field(
 
 def _bounding_box(occ: np.ndarray) -> tuple[slice, slice, slice]:
     """Slices of the smallest box holding every object voxel (the whole grid if empty)."""
-    out = []
-    for axis in range(3):
-        other = tuple(a for a in range(3) if a != axis)
-        hit = np.flatnonzero(occ.any(axis=other))
-        out.append(slice(int(hit[0]), int(hit[-1]) + 1) if len(hit) else slice(0, occ.shape[axis]))
-    return tuple(out)
+    b = occupied_bounds(np.ascontiguousarray(occ, dtype=bool))
+    if b[0] < 0:
+        return tuple(slice(0, n) for n in occ.shape)
+    return tuple(slice(int(b[2 * a]), int(b[2 * a + 1])) for a in range(3))

@@ -304,11 +304,11 @@ def _min_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from each of ``a`` (S, 3) to the nearest of ``b`` (M, 3); inf if M == 0."""
     if len(b) == 0:
         return np.full(len(a), np.inf)
-    out = np.full(len(a), np.inf)
-    for i in range(0, len(b), 512):  # chunks bound the (S, chunk) temporary
-        d = np.linalg.norm(a[:, None, :] - b[None, i : i + 512, :], axis=2).min(axis=1)
-        np.minimum(out, d, out=out)
-    return out
+    # compiled: the numpy form built an (S, chunk, 3) temporary per call, a fifth of the
+    # tracing time; the sums are the same ((dx^2 + dy^2) + dz^2, sqrt of the least)
+    return nearest_distance(
+        np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64)
+    )
 
 
 def _build_graph(traces, cpos: np.ndarray) -> _Graph:

@@ -9,8 +9,10 @@ from hullskel.worker.curve.critical import (
     ATTRACTING,
     REPELLING,
     SADDLE,
+    _merge,
     candidate_cells,
     classify,
+    classify_all,
     critical_points,
 )
 from naive_field import box, naive_critical_points, naive_unit_field, sphere
@@ -130,3 +132,28 @@ def test_classify():
     kind, w, v = classify(np.diag([-3.0, 2.0, -1.0]))
     assert kind == SADDLE and w[0].real == 2.0
     np.testing.assert_allclose(np.abs(v[:, 0].real), [0, 1, 0])
+
+
+def test_classify_all_matches_one_call_each():
+    rng = np.random.default_rng(7)
+    jac = rng.normal(size=(40, 3, 3))  # real and complex eigenvalues mixed
+    jac[:5] = [a for a, _ in list(CASES.values())[:5]]
+    kinds, w, v = classify_all(jac)
+    for k in range(len(jac)):
+        kind, wk, vk = classify(jac[k])
+        assert kinds[k] == kind
+        np.testing.assert_array_equal(w[k], wk)
+        np.testing.assert_array_equal(v[k], vk)
+    kinds, w, v = classify_all(np.zeros((0, 3, 3)))
+    assert kinds.shape == (0,) and w.shape == (0, 3) and v.shape == (0, 3, 3)
+
+
+def test_merge_keeps_the_first_of_each_close_group():
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(0, 4, size=(200, 3))
+    keep = []  # the rule as written out in Python: farther than 0.5 from every kept one
+    for i in range(len(pos)):
+        if all(np.linalg.norm(pos[i] - pos[j]) >= 0.5 for j in keep):
+            keep.append(i)
+    np.testing.assert_array_equal(_merge(pos, 0.5), keep)
+    assert len(_merge(np.zeros((0, 3)), 0.5)) == 0

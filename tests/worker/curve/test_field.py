@@ -185,6 +185,39 @@ def test_alias_correction_matches_pair_by_pair():
         np.testing.assert_allclose(got, want, atol=1e-5 * np.abs(want).max())
 
 
+def test_add_alias_correction_adds_the_rows_in_place():
+    from hullskel.worker.curve._field_kernels import add_alias_correction, alias_correction
+
+    occ = shapes()["blob"]
+    q = charge_layer(occ)
+    pts, chs = np.argwhere(occ) + 1, np.argwhere(q)
+    L = np.array((16, 14, 12))
+    corr = alias_correction(pts, chs, L // 2, L, 3)
+    assert np.abs(corr).max() > 0
+    for dtype in (np.float32, np.float64):
+        base = np.random.default_rng(1).normal(size=(3,) + occ.shape).astype(dtype)
+        fx, fy, fz = (b.copy() for b in base)
+        add_alias_correction(fx, fy, fz, pts, chs, L // 2, L, 3)
+        z, y, x = (pts[:, a] - 1 for a in range(3))
+        for got, b, axis in ((fx, base[0], 2), (fy, base[1], 1), (fz, base[2], 0)):
+            want = b.copy()
+            want[z, y, x] += corr[:, axis].astype(dtype)
+            np.testing.assert_array_equal(got, want)
+
+
+def test_fft_threads_follow_numbas_cap():
+    import numba
+
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)  # what a process-pool worker's NUMBA_NUM_THREADS gives
+        assert wf._fft_workers() == 1
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        assert wf._fft_workers() == min(2, numba.config.NUMBA_NUM_THREADS)
+    finally:
+        numba.set_num_threads(before)
+
+
 def _cores(shape):
     """A few core boxes of the split form: inner, one corner, one voxel, one slab."""
     nz, ny, nx = shape
