@@ -3,6 +3,7 @@
     nice -n 10 .venv/bin/python bench/fit.py                 # 16 distinct frames, both modes
     nice -n 10 .venv/bin/python bench/fit.py --frames 8 --mode analytic
     nice -n 10 .venv/bin/python bench/fit.py --profile       # cProfile of the new mode
+    nice -n 10 .venv/bin/python bench/fit.py --mode lengths  # fixed lengths vs the pipeline's
 
 Every frame is a distinct synthetic capture (``make_capture``: parametric and mocap poses,
 random subjects, seeds and yaws, 7 cameras 640x480); the rigid stage runs once per frame
@@ -11,7 +12,10 @@ pipeline calls it. Each mode then fits every frame once (no input is repeated wi
 mode; the modes see the same inputs, interleaved frame by frame so that machine load hits
 both alike). Printed per mode: median / p90 ms, median LM iterations, MPJPE (mm) against
 the truth, and the new/old ratio of the medians. ``--mode fd`` is the old path (forward
-finite-difference Jacobian, every hypothesis fitted fully); ``analytic`` the new one.
+finite-difference Jacobian, every hypothesis fitted fully); ``analytic`` the new one, the
+pipeline's own call. ``--mode lengths`` runs ``fixed`` (the analytic fit with the segment
+lengths held at the anthropometric priors and the raw silhouettes, the fit before #17)
+against ``analytic``.
 """
 
 from __future__ import annotations
@@ -74,7 +78,9 @@ def mpjpe(a: dict, b: dict) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--frames", type=int, default=16)
-    ap.add_argument("--mode", choices=("both", "fd", "analytic"), default="both")
+    ap.add_argument(
+        "--mode", choices=("both", "fd", "analytic", "fixed", "lengths"), default="both"
+    )
     ap.add_argument("--profile", action="store_true", help="cProfile the new mode")
     ap.add_argument("--verbose", action="store_true", help="one line per frame")
     args = ap.parse_args()
@@ -83,11 +89,20 @@ def main() -> None:
     t0 = time.perf_counter()
     frames = fit_inputs(args.frames)
     print(f"{len(frames)} distinct frames prepared in {time.perf_counter() - t0:.1f} s")
-    modes = ("fd", "analytic") if args.mode == "both" else (args.mode,)
+    modes = {"both": ("fd", "analytic"), "lengths": ("fixed", "analytic")}.get(
+        args.mode, (args.mode,)
+    )
+
+    def mode_kw(m: str) -> dict:
+        """fit_body keywords of a mode over the pipeline's own."""
+        if m == "fixed":
+            return {"jacobian": "analytic", "free_lengths": False, "fill_holes": 0}
+        return {"jacobian": m}
+
     # warm the compiled kernels on a frame outside the measured set
     warm = fit_inputs(1, seed0=99)
     for m in modes:
-        fit_body(*warm[0][2]["args"], **warm[0][2]["kw"], jacobian=m)
+        fit_body(*warm[0][2]["args"], **{**warm[0][2]["kw"], **mode_kw(m)})
     stats: dict[str, dict[str, list]] = {
         m: {"ms": [], "it": [], "err": [], "hyp": []} for m in modes
     }
@@ -102,7 +117,7 @@ def main() -> None:
             if on:
                 prof.enable()
             t = time.perf_counter()
-            f = fit_body(*call["args"], **call["kw"], jacobian=m)
+            f = fit_body(*call["args"], **{**call["kw"], **mode_kw(m)})
             ms = (time.perf_counter() - t) * 1e3
             if on:
                 prof.disable()
@@ -124,13 +139,12 @@ def main() -> None:
             f"{np.median(s['it']):6.0f} {np.mean(s['err']):9.1f} {np.percentile(s['err'], 90):7.1f}"
         )
     if len(modes) == 2:
+        old, new = modes
         a, b = (np.asarray(stats[m]["ms"]) for m in modes)
-        d = np.abs(np.asarray(stats["fd"]["err"]) - np.asarray(stats["analytic"]["err"]))
-        same = sum(
-            x == y for x, y in zip(stats["fd"]["hyp"], stats["analytic"]["hyp"], strict=True)
-        )
+        d = np.abs(np.asarray(stats[old]["err"]) - np.asarray(stats[new]["err"]))
+        same = sum(x == y for x, y in zip(stats[old]["hyp"], stats[new]["hyp"], strict=True))
         print(
-            f"analytic/fd: median ratio {np.median(b / a):.3f}, ratio of medians "
+            f"{new}/{old}: median ratio {np.median(b / a):.3f}, ratio of medians "
             f"{np.median(b) / np.median(a):.3f}; |MPJPE difference| median {np.median(d):.2f} mm, "
             f"max {np.max(d):.2f} mm; same hypothesis on {same}/{len(frames)} frames"
         )

@@ -123,7 +123,9 @@ def fit_stage(
     warnings: list[str],
 ) -> dict[str, Any]:
     """The body fit (``hullskel.worker.rigid.fit``) from the rigid joints: the fitted joints,
-    confidences and the ``fit`` summary; a fit that fails keeps the rigid answer and warns."""
+    confidences and the ``fit`` summary (with the segment lengths of the fitted joints, rig
+    units: fitted from the silhouettes unless ``params.subject.segment_lengths`` gave
+    them); a fit that fails keeps the rigid answer and warns."""
     from hullskel.worker.rigid.fit import fit_body
     from hullskel.worker.rigid.joints import segment_lengths
 
@@ -139,6 +141,11 @@ def fit_stage(
             up=rig.up,
             rigid_confidence=rigid.confidence,
             scale_free=p.height is None and not p.segment_lengths,
+            free_lengths=not p.segment_lengths,
+            # the holes the carve filled: a drop-out inside the body would push the
+            # model's outline out of it (filled on the fit's coarser levels, cheaper)
+            fill_holes=p.fill_holes,
+            extra_starts={"fit_start": p.fit_start} if p.fit_start else None,
         )
     except Exception as exc:  # noqa: BLE001 - the fit never fails a frame the rigid stage answered
         clock.lap("fit")
@@ -153,6 +160,8 @@ def fit_stage(
             "energy": f.energy,
             "iterations": f.iterations,
             "ms": f.ms,
+            # five significant digits: rigs are in mm or in m
+            "lengths": {k: float(f"{v:.5g}") for k, v in f.lengths.items()},
         },
     }
 

@@ -8,8 +8,15 @@ from hullskel.worker.joint_set import JOINT_NAMES
 from hullskel.worker.params import InputError, parse_params
 from hullskel.worker.rigid.fit import fit_body
 from hullskel.worker.rigid.fit.energy import make_views, render_mask, residuals
-from hullskel.worker.rigid.fit.model import N_PARAMS, BodyModel, lengths_from_joints, limb_slice
-from hullskel.worker.rigid.fit.solve import FD_STEP, _costs, jacobian
+from hullskel.worker.rigid.fit.model import (
+    LENGTH_PARAMS,
+    N_PARAMS,
+    N_PARAMS_FREE,
+    BodyModel,
+    lengths_from_joints,
+    limb_slice,
+)
+from hullskel.worker.rigid.fit.solve import FD_STEP, FD_STEP_FREE, _costs, jacobian
 from hullskel.worker.synthetic.capture import make_capture
 
 
@@ -58,21 +65,23 @@ def test_energy_is_near_zero_at_the_true_pose_and_grows_when_a_limb_moves(walk, 
     assert np.all(costs > 20.0 * max(base, 1.0)), (base, costs)
 
 
-def test_batched_jacobian_matches_a_naive_one_parameter_at_a_time_twin(walk):
+@pytest.mark.parametrize("n_params", [N_PARAMS, N_PARAMS_FREE])
+def test_batched_jacobian_matches_a_naive_one_parameter_at_a_time_twin(walk, n_params):
     model = BodyModel(walk.joints, lengths_from_joints(walk.joints), 1750.0, walk.rig.up)
     views = make_views(walk.rig, walk.silhouettes, 0.25)
     rng = np.random.default_rng(0)
-    theta = rng.normal(0.0, 0.05, N_PARAMS)
+    theta = rng.normal(0.0, 0.05, n_params)
     theta[:3] = rng.normal(0.0, 5.0, 3)
+    step = FD_STEP if n_params == N_PARAMS else FD_STEP_FREE
     J = jacobian(model, views, theta)
     r0 = residuals(model, views, theta[None])[0][0]
     naive = np.empty_like(J)
-    for k in range(N_PARAMS):  # plain Python, one call per parameter
+    for k in range(n_params):  # plain Python, one call per parameter
         t = theta.copy()
-        t[k] += FD_STEP[k]
-        naive[:, k] = (residuals(model, views, t[None])[0][0] - r0) / FD_STEP[k]
+        t[k] += step[k]
+        naive[:, k] = (residuals(model, views, t[None])[0][0] - r0) / step[k]
     np.testing.assert_allclose(J, naive, rtol=1e-6, atol=1e-6)
-    assert np.count_nonzero(np.abs(J).sum(axis=0)) == N_PARAMS  # every parameter is seen
+    assert np.count_nonzero(np.abs(J).sum(axis=0)) == n_params  # every parameter is seen
 
 
 def test_fit_from_a_perturbed_start_recovers_the_true_pose(walk):
@@ -127,7 +136,8 @@ def test_pipeline_runs_the_fit_by_default_and_fit_false_gives_the_rigid_answer()
     on = run_frame(rig, sils, {"resolution": 48}, progress=lambda s, f: seen.append(s))
     off = run_frame(rig, sils, {"resolution": 48, "fit": False})
     assert "fit" in seen and seen.index("fit") > seen.index("rigid")
-    assert set(on["fit"]) == {"hypothesis", "energy", "iterations", "ms"}
+    assert set(on["fit"]) == {"hypothesis", "energy", "iterations", "ms", "lengths"}
+    assert set(on["fit"]["lengths"]) == set(LENGTH_PARAMS)
     assert on["timings_ms"]["fit"] > 0
     assert "fit" not in off and "fit" not in off["timings_ms"]
     assert set(on["joints"]) == set(off["joints"]) == set(JOINT_NAMES)
@@ -166,27 +176,36 @@ def test_hands_above_the_head_are_fitted_from_the_arms_up_hypothesis():
 def _central_jacobian(model, views, theta, h):
     T = np.vstack([theta + np.diag(h), theta - np.diag(h)])
     R, _ = residuals(model, views, T)
-    return ((R[:N_PARAMS] - R[N_PARAMS:]) / (2.0 * h)[:, None]).T
+    n = len(theta)
+    return ((R[:n] - R[n:]) / (2.0 * h)[:, None]).T
 
 
-@pytest.mark.parametrize("distortion", [False, True])
-def test_the_analytic_jacobian_matches_finite_differences_off_the_seams(distortion):
+@pytest.mark.parametrize(
+    ("distortion", "n_params"),
+    [(False, N_PARAMS), (True, N_PARAMS), (False, N_PARAMS_FREE), (True, N_PARAMS_FREE)],
+)
+def test_the_analytic_jacobian_matches_finite_differences_off_the_seams(distortion, n_params):
     """Analytic vs central differences at random poses, both pyramid levels, with and
     without lens distortion. Seams (a bilinear cell boundary, the silhouette edge, the
     nearest capsule switching, an axis-end clamp, the coverage clip) are found as the rows
     whose central differences at two steps disagree: those residuals are not smooth within
-    the step, and are left out (they must stay few)."""
+    the step, and are left out (they must stay few). With free lengths (35 parameters)
+    the eight relative length changes are random too, and the length priors' rows
+    (a pull and a bound hinge, here violated on one segment) are compared as well."""
     from hullskel.worker.rigid.fit.jacobian import residuals_and_jacobian
 
     cap = make_capture("walk", n_cameras=7, seed=3, distortion=distortion)
     model = BodyModel(cap.joints, lengths_from_joints(cap.joints), 1750.0, cap.rig.up)
     rng = np.random.default_rng(5)
-    h = np.r_[np.full(3, 1e-2), np.full(N_PARAMS - 3, 1e-5)]
+    h = np.r_[np.full(3, 1e-2), np.full(n_params - 3, 1e-5)]
     for scale in (0.25, 0.5):
         views = make_views(cap.rig, cap.silhouettes, scale)
         for _ in range(2):
-            theta = rng.normal(0.0, 0.15, N_PARAMS)
+            theta = rng.normal(0.0, 0.15, n_params)
             theta[:3] = rng.normal(0.0, 10.0, 3)
+            if n_params == N_PARAMS_FREE:
+                theta[N_PARAMS:] = rng.uniform(-0.2, 0.2, n_params - N_PARAMS)
+                theta[-1] = 0.45  # beyond the bound: its hinge is live
             r, J, n_img = residuals_and_jacobian(model, views, theta)
             R0, n0 = residuals(model, views, theta[None])
             assert n_img == n0
@@ -198,7 +217,7 @@ def test_the_analytic_jacobian_matches_finite_differences_off_the_seams(distorti
             assert smooth.mean() > 0.97, smooth.mean()
             rel = np.abs(J - J2).max(axis=1)[smooth] / size[smooth]
             assert np.max(rel) < 1e-3, np.max(rel)
-            assert np.count_nonzero(np.abs(J[:n_img]).sum(axis=0)) == N_PARAMS
+            assert np.count_nonzero(np.abs(J[:n_img]).sum(axis=0)) == n_params
 
 
 def test_the_compiled_kinematics_match_their_numpy_twin(walk):
@@ -207,16 +226,32 @@ def test_the_compiled_kinematics_match_their_numpy_twin(walk):
         np.linspace(0.8, 1.2, 22),
     )  # fmt: skip
     rng = np.random.default_rng(4)
-    theta = rng.normal(0.0, 0.4, (16, N_PARAMS))
-    theta[:, :3] *= 50.0
-    theta[0] = 0.0
-    a, b = model.pose_numpy(theta), model.pose(theta)
-    for f in ("joints", "a", "b", "left_p", "fwd_p", "up_p", "up_c", "twist"):
-        np.testing.assert_allclose(getattr(b, f), getattr(a, f), rtol=0, atol=1e-9, err_msg=f)
-    assert set(a.dirs) == set(b.dirs)
-    for k in a.dirs:
-        for x, y in zip(a.dirs[k], b.dirs[k], strict=True):
-            np.testing.assert_allclose(y, x, rtol=0, atol=1e-12)
+    for n_params in (N_PARAMS, N_PARAMS_FREE):
+        theta = rng.normal(0.0, 0.4, (16, n_params))
+        theta[:, :3] *= 50.0
+        theta[:, N_PARAMS:] *= 0.5  # relative length changes within +-0.6
+        theta[0] = 0.0
+        a, b = model.pose_numpy(theta), model.pose(theta)
+        for f in ("joints", "a", "b", "left_p", "fwd_p", "up_p", "up_c", "twist"):
+            np.testing.assert_allclose(
+                getattr(b, f), getattr(a, f), rtol=0, atol=1e-9, err_msg=f"{f} ({n_params})"
+            )
+        assert set(a.dirs) == set(b.dirs)
+        for k in a.dirs:
+            for x, y in zip(a.dirs[k], b.dirs[k], strict=True):
+                np.testing.assert_allclose(y, x, rtol=0, atol=1e-12)
+    # zero length changes are the fixed-length pose; the lengths are those of the joints
+    th = rng.normal(0.0, 0.3, N_PARAMS)
+    free = np.r_[th, np.zeros(N_PARAMS_FREE - N_PARAMS)]
+    np.testing.assert_allclose(model.pose(free).joints, model.pose(th).joints, atol=1e-12)
+    s = np.linspace(-0.3, 0.3, N_PARAMS_FREE - N_PARAMS)
+    got = lengths_from_joints(model.joints_dict(np.r_[th, s]))
+    want = model.lengths_at(np.r_[th, s])
+    for i, name in enumerate(LENGTH_PARAMS):
+        assert want[name] == pytest.approx(model.lengths[name] * (1 + s[i]), rel=1e-12)
+        assert got[name] == pytest.approx(want[name], rel=1e-9), name
+    with pytest.raises(ValueError):
+        model.pose(np.zeros((1, N_PARAMS + 1)))
 
 
 def test_analytic_and_finite_difference_fits_agree(walk):
@@ -268,3 +303,93 @@ def test_the_inner_distance_transform_from_the_crop_is_the_whole_images(walk):
                 m = cv2.resize(m.astype(np.uint8) * 255, size, interpolation=cv2.INTER_AREA) > 127
             full = cv2.distanceTransform(m.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
             np.testing.assert_allclose(v.dt_in, full, rtol=0, atol=1e-4)
+
+
+def test_an_extra_start_at_the_truth_wins_over_a_bad_rigid_start(walk):
+    """``extra_starts`` (e.g. a take's previous frame) is one more hypothesis: from far off
+    starts the labelling hypotheses end in a worse minimum; the true pose wins."""
+    truth = walk.joints
+    L = lengths_from_joints(truth)
+    model = BodyModel(truth, L, 1750.0, walk.rig.up)
+    theta = np.zeros(N_PARAMS)
+    for k in range(4):  # every limb swung far off, beyond what a few iterations undo
+        theta[limb_slice(k)] = [0.9, -0.6, 0.8, 0.5]
+    theta[:3] = [60.0, -40.0, 0.0]
+    bad = model.joints_dict(theta)
+    plain = fit_body(walk.rig, walk.silhouettes, bad, 1750.0, None, L, walk.rig.up)
+    f = fit_body(
+        walk.rig, walk.silhouettes, bad, 1750.0, None, L, walk.rig.up,
+        extra_starts={"previous": truth},
+    )  # fmt: skip
+    assert f.hypothesis == "extra:previous", f.hypothesis
+    assert "extra:previous" in f.energies
+    assert _mpjpe(f.joints, truth) < 15.0  # the capsule body against the generator's
+    assert _mpjpe(plain.joints, truth) > 2.0 * _mpjpe(f.joints, truth)
+    with pytest.raises(ValueError):
+        fit_body(
+            walk.rig, walk.silhouettes, bad, 1750.0, None, L, walk.rig.up,
+            extra_starts={"short": {"torso": truth["torso"]}},
+        )  # fmt: skip
+
+
+def test_free_lengths_are_measured_from_the_silhouettes(walk, capsule_world):
+    """The fit's own capsule body rendered with the walk's lengths, fitted from priors that
+    are 10-12 % off on the limbs (as the anthropometric ratios are on bodies we did not
+    design; each limb's two bones alike, as the prior holds their split): with
+    ``free_lengths`` the fitted lengths come near the truth and so do the joints;
+    without, the given lengths stand."""
+    model, sils = capsule_world
+    truth = walk.joints
+    L = lengths_from_joints(truth)
+    off = {"hip_knee": 1.1, "knee_ankle": 1.1, "shoulder_elbow": 0.88, "elbow_wrist": 0.88}
+    prior = {k: v * off.get(k, 1.0) for k, v in L.items()}
+    fits = {
+        free: fit_body(walk.rig, sils, truth, 1750.0, None, prior, walk.rig.up, free_lengths=free)
+        for free in (False, True)
+    }
+    for k in off:  # every wrong limb length moves toward the truth
+        before = abs(prior[k] / L[k] - 1.0)
+        after = abs(fits[True].lengths[k] / L[k] - 1.0)
+        assert after < 0.5 * before, (k, before, after)
+    assert fits[False].lengths == pytest.approx(prior, rel=1e-12)
+    e_fixed, e_free = (_mpjpe(fits[f].joints, truth) for f in (False, True))
+    assert e_free < 20.0 and e_free < 0.6 * e_fixed, (e_fixed, e_free)
+    measured = lengths_from_joints(fits[True].joints)
+    for k, v in fits[True].lengths.items():
+        assert measured[k] == pytest.approx(v, rel=1e-6), k
+
+
+def test_the_compiled_priors_match_their_numpy_twin(walk):
+    from hullskel.worker.rigid.fit.energy import prior_residuals, prior_residuals_numpy
+
+    model = BodyModel(walk.joints, lengths_from_joints(walk.joints), 1750.0, walk.rig.up)
+    rng = np.random.default_rng(6)
+    for n_params in (N_PARAMS, N_PARAMS_FREE):
+        theta = rng.normal(0.0, 0.8, (32, n_params))  # far enough to violate every limit
+        theta[:, N_PARAMS:] *= 0.6
+        pose = model.pose(theta)
+        a, b = prior_residuals(model, theta, pose), prior_residuals_numpy(model, theta, pose)
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+        assert np.all(np.count_nonzero(b, axis=0) > 0)  # every prior row is live somewhere
+
+
+def test_the_pipeline_fits_lengths_unless_the_subject_gives_them():
+    """``fit_stage``: free lengths without ``params.subject.segment_lengths`` (the summary
+    holds the fitted ones), the given ones held with them."""
+    from hullskel.worker.io.capture import sample_capture
+    from hullskel.worker.pipeline import run_frame
+    from hullskel.worker.rigid.joints import LENGTH_RATIOS
+
+    rig, sils, _ = sample_capture()
+    free = run_frame(rig, sils, {"resolution": 48})
+    given = {k: round(v * 1.05, 1) for k, v in free["fit"]["lengths"].items()}
+    held = run_frame(rig, sils, {"resolution": 48, "subject": {"segment_lengths": given}})
+    assert held["fit"]["lengths"] == pytest.approx(given, rel=1e-4)
+    measured = lengths_from_joints({k: np.asarray(v) for k, v in held["joints"].items()})
+    assert measured == pytest.approx(given, rel=1e-4)
+    # free: the lengths of the fitted joints, no longer all one stature's priors
+    per_h = [free["fit"]["lengths"][k] / LENGTH_RATIOS[k] for k in LENGTH_PARAMS]
+    assert max(per_h) > 1.01 * min(per_h), per_h
+    measured = lengths_from_joints({k: np.asarray(v) for k, v in free["joints"].items()})
+    assert measured == pytest.approx(free["fit"]["lengths"], rel=1e-3)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from hullskel.worker.rigid.fit.model import LIMBS, BodyModel, Pose, cross
+from hullskel.worker.rigid.fit.model import LENGTH_PARAMS, LIMBS, N_PARAMS, BodyModel, Pose, cross
 from numba import njit
 
 #: Outline stations along each capsule's axis (both sides at each) plus the two caps.
@@ -45,25 +45,59 @@ class View:
     samples: np.ndarray  # (S, 2) level px (x, y) of silhouette pixels
 
 
-def make_views(
-    rig, silhouettes: dict[str, np.ndarray], scale: float, inner: bool = True
-) -> list[View]:
-    """Views of every camera that has a silhouette, at ``scale`` (0.25, 0.5, 1).
-    ``inner``: also the distance transform inside the silhouette (``dt_in``, only the
-    radius estimate reads it; without, a 1x1 zero)."""
-    views = []
-    for cam in rig.cameras:
-        sil = silhouettes.get(cam.name)
-        if sil is None:
-            continue
-        m = np.asarray(sil, dtype=bool)
+def level_masks(
+    silhouettes: dict[str, np.ndarray], scale: float, fill_holes: int | None = 0
+) -> dict[str, np.ndarray]:
+    """The silhouettes (bool, full resolution) resampled to ``scale``.
+
+    ``fill_holes``: background holes of at most this many full-resolution px enclosed by
+    the silhouette are filled, as the carve fills them (``params.fill_holes``; None: the
+    carve's default share of the image, ``hullskel.worker.hull.carve.HOLE_FRACTION``; 0:
+    none); done at the level's resolution, where it costs a quarter or less of the full
+    image's."""
+    from hullskel.worker.hull.carve import HOLE_FRACTION, fill_silhouette_holes
+
+    out = {}
+    for name, sil in silhouettes.items():
+        m = np.ascontiguousarray(sil, dtype=bool)
         if scale != 1.0:
             w = max(int(round(m.shape[1] * scale)), 8)
             h = max(int(round(m.shape[0] * scale)), 8)
-            m = cv2.resize(m.astype(np.uint8) * 255, (w, h), interpolation=cv2.INTER_AREA) > 127
-        if not m.any():
+            m = m.view(np.uint8) * np.uint8(255)
+            if scale == 0.25 and m.shape[1] == 4 * w and m.shape[0] == 4 * h:
+                # two halvings: OpenCV's area resize has a fast path for halving only
+                # (~10x faster than one quartering); the means of the 2x2 means are the
+                # 4x4 means, up to the uint8 rounding between them
+                m = cv2.resize(m, (2 * w, 2 * h), interpolation=cv2.INTER_AREA)
+            m = cv2.resize(m, (w, h), interpolation=cv2.INTER_AREA) > 127
+        if fill_holes != 0 and m.any():
+            full = HOLE_FRACTION * sil.size if fill_holes is None else float(fill_holes)
+            m = fill_silhouette_holes(m, max(int(full * scale * scale), 1))
+        out[name] = m
+    return out
+
+
+def make_views(
+    rig,
+    silhouettes: dict[str, np.ndarray],
+    scale: float,
+    inner: bool = True,
+    fill_holes: int | None = 0,
+) -> list[View]:
+    """Views of every camera that has a silhouette, at ``scale`` (0.25, 0.5, 1).
+    ``inner``: also the distance transform inside the silhouette (``dt_in``, only the
+    radius estimate reads it; without, a 1x1 zero). ``fill_holes``: as
+    :func:`level_masks`."""
+    views = []
+    masks = level_masks(
+        {c.name: silhouettes[c.name] for c in rig.cameras if c.name in silhouettes},
+        scale, fill_holes,
+    )  # fmt: skip
+    for cam in rig.cameras:
+        m = masks.get(cam.name)
+        if m is None or not m.any():
             continue
-        m8 = m.astype(np.uint8)
+        m8 = m.view(np.uint8)
         dt_out = cv2.distanceTransform(1 - m8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         # the silhouette's bounding box grown by one pixel: every pixel of its rim is
         # background, so the distance to the background of any pixel inside is found
@@ -357,14 +391,105 @@ def _view_kernel(
 #: Prior weights, px-equivalents: per radian of a joint rotation away from the start, per
 #: unit (sine) of a joint-limit violation.
 W_REG, W_KNEE, W_HIP, W_TWIST, W_HEAD = 4.0, 60.0, 40.0, 40.0, 40.0
+#: Free segment lengths: px-equivalents per unit of relative change from the given
+#: (anthropometric) length. The trunk segments (``W_LEN_TRUNK``) each on its own: held
+#: hard where the joints lie deep in the trunk (torso_hip: with less, the pelvis widened
+#: into silhouette noise, +10-25 %; torso_neck: grew 10 % with the arms raised over the
+#: head); each limb's two bones by their mean change (``W_LIMB_TOTAL``: weak, the
+#: silhouettes see the limb's end: a 10 % longer arm moves the hand by 5-8 px in every
+#: view) and their difference (``W_LIMB_SPLIT``: strong, a straight limb does not show
+#: where along it the knee or elbow is: with 15, straight legs sent the knee to the
+#: bound). Tuned on the dev split (generator, MakeHuman).
+W_LEN_TRUNK = {"torso_neck": 150.0, "neck_head": 20.0, "torso_hip": 300.0, "neck_shoulder": 30.0}
+W_LIMB_TOTAL, W_LIMB_SPLIT = 15.0, {"leg": 300.0, "arm": 300.0}
+
+
+def _length_prior_matrix() -> np.ndarray:
+    """(n, 8) rows of the length prior's residuals in the relative changes ``s``."""
+    names = list(LENGTH_PARAMS)
+    rows = []
+    for name, w in W_LEN_TRUNK.items():
+        r = np.zeros(len(names))
+        r[names.index(name)] = w
+        rows.append(r)
+    for limb, a, b in (("leg", "hip_knee", "knee_ankle"), ("arm", "shoulder_elbow", "elbow_wrist")):
+        for w, sg in ((W_LIMB_TOTAL, 1.0), (W_LIMB_SPLIT[limb], -1.0)):
+            r = np.zeros(len(names))
+            r[names.index(a)], r[names.index(b)] = 0.5 * w, 0.5 * sg * w
+            rows.append(r)
+    return np.array(rows)
+
+
+W_LEN = _length_prior_matrix()
+#: Relative length change beyond which a hinge (:data:`W_LEN_BOUND` px per unit) holds
+#: it: a length outside 0.65..1.35 of the anthropometric one is not a body's.
+LEN_BOUND, W_LEN_BOUND = 0.35, 500.0
 
 
 def prior_residuals(model: BodyModel, theta: np.ndarray, pose: Pose) -> np.ndarray:
-    """``(B, n)`` soft priors: a weak pull of the joint rotations to the start, knees that
+    """``(B, n)`` soft priors: a weak pull of the joint rotations to the start (and, with
+    free lengths, of the lengths to the model's, within :data:`LEN_BOUND`), knees that
     bend backwards only, thighs not far behind the pelvis, a spine twist under ~40 deg, the
-    head above the neck. Soft (hinges) so the solver never stalls on a clamp."""
+    head above the neck. Soft (hinges) so the solver never stalls on a clamp.
+
+    Compiled (:func:`_prior_kernel`: the NumPy version cost ~10 % of a fit in call
+    overhead); :func:`prior_residuals_numpy` is its twin."""
+    th = np.ascontiguousarray(np.atleast_2d(np.asarray(theta, dtype=np.float64)))
+    (u1l, u2l), (u1r, u2r) = pose.dirs[LIMBS[0][0]], pose.dirs[LIMBS[1][0]]
+    return _prior_kernel(
+        th, u1l, u2l, u1r, u2r, pose.left_p, pose.fwd_p, pose.twist, pose.dirs["head"][0],
+        pose.up_c, W_LEN, np.array([W_REG, W_KNEE, W_HIP, W_TWIST, W_HEAD, LEN_BOUND, W_LEN_BOUND]),
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def _prior_kernel(
+    th, u1l, u2l, u1r, u2r, left_p, fwd_p, twist, d_head, up_c, wlen, w
+):  # pragma: no cover - compiled
+    B, P = th.shape
+    nl = P - 27
+    nr = 21 + (wlen.shape[0] + nl if nl > 0 else 0) + 6
+    out = np.empty((B, nr))
+    for b in range(B):
+        i = 0
+        for k in range(6, 27):
+            out[b, i] = w[0] * th[b, k]
+            i += 1
+        if nl > 0:
+            for r in range(wlen.shape[0]):
+                acc = 0.0
+                for k in range(nl):
+                    acc += wlen[r, k] * th[b, 27 + k]
+                out[b, i] = acc
+                i += 1
+            for k in range(nl):
+                out[b, i] = w[6] * max(abs(th[b, 27 + k]) - w[5], 0.0)
+                i += 1
+        for leg in range(2):
+            u1 = u1l[b] if leg == 0 else u1r[b]
+            u2 = u2l[b] if leg == 0 else u2r[b]
+            cx = u1[1] * u2[2] - u1[2] * u2[1]
+            cy = u1[2] * u2[0] - u1[0] * u2[2]
+            cz = u1[0] * u2[1] - u1[1] * u2[0]
+            bend = cx * left_p[b, 0] + cy * left_p[b, 1] + cz * left_p[b, 2]
+            out[b, i] = w[1] * max(-bend - 0.05, 0.0)
+            fw = u1[0] * fwd_p[b, 0] + u1[1] * fwd_p[b, 1] + u1[2] * fwd_p[b, 2]
+            out[b, i + 1] = w[2] * max(-fw - 0.5, 0.0)
+            i += 2
+        out[b, i] = w[3] * max(abs(twist[b]) - 0.7, 0.0)
+        hu = d_head[b, 0] * up_c[b, 0] + d_head[b, 1] * up_c[b, 1] + d_head[b, 2] * up_c[b, 2]
+        out[b, i + 1] = w[4] * max(-hu, 0.0)
+    return out
+
+
+def prior_residuals_numpy(model: BodyModel, theta: np.ndarray, pose: Pose) -> np.ndarray:
+    """The NumPy twin of :func:`prior_residuals` (same residuals, same order)."""
     th = np.atleast_2d(theta)
-    res = [W_REG * th[:, 6:]]
+    res = [W_REG * th[:, 6:N_PARAMS]]
+    if th.shape[1] > N_PARAMS:  # free lengths: a pull to the given ones, and bounds
+        s = th[:, N_PARAMS:]
+        res.append(s @ W_LEN.T)
+        res.append(W_LEN_BOUND * np.maximum(np.abs(s) - LEN_BOUND, 0.0))
     for name, *_ in LIMBS[:2]:
         u1, u2 = pose.dirs[name]
         bend = np.sum(cross(u1, u2) * pose.left_p, axis=-1)  # > 0: bends backwards

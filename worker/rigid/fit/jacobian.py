@@ -2,9 +2,10 @@
 
 The chain, per camera, for every capsule ``k``:
 
-1. the capsule's ends ``a_k``, ``b_k`` (world) against the 27 parameters: ``dA``, ``dB``
-   ``(P, K, 3)``. The kinematic tree is smooth (rotations, translations, normalised frame
-   vectors), so this factor is taken as a forward difference of the posed model with a tiny
+1. the capsule's ends ``a_k``, ``b_k`` (world) against the 27 parameters (35 with free
+   segment lengths, which enter only here): ``dA``, ``dB`` ``(P, K, 3)``. The kinematic
+   tree is smooth (rotations, translations, length factors, normalised frame vectors), so
+   this factor is taken as a forward difference of the posed model with a tiny
    step (:data:`GEO_STEP`, 1e-6 rad): one batched call of ``BodyModel.pose`` (~0.6 ms),
    accurate to ~1e-6 relative. The non-smooth parts of the energy (distance-transform
    lookups, the nearest capsule, the clips) are all in steps 2-4, analytic.
@@ -36,12 +37,14 @@ import math
 
 import numpy as np
 from hullskel.worker.rigid.fit.energy import STATIONS, View, prior_residuals
-from hullskel.worker.rigid.fit.model import N_PARAMS, BodyModel
+from hullskel.worker.rigid.fit.model import N_LENGTHS, N_PARAMS, BodyModel
 from numba import njit
 
 #: Step of the geometric forward difference: radians for rotations, 1/1000-stature units
 #: for the translation (linear in it, so any step is exact).
 GEO_STEP = np.r_[np.full(3, 1e-3), np.full(N_PARAMS - 3, 1e-6)]
+#: With free lengths (``model.N_PARAMS_FREE``): the relative length changes, 1e-6 too.
+GEO_STEP_FREE = np.r_[GEO_STEP, np.full(N_LENGTHS, 1e-6)]
 
 
 def residuals_and_jacobian(
@@ -50,12 +53,13 @@ def residuals_and_jacobian(
     """(residuals ``(N,)``, Jacobian ``(N, P)``, number of image residuals) at ``theta``;
     the residuals are those of ``energy.residuals(model, views, theta[None])``."""
     theta = np.asarray(theta, dtype=np.float64)
-    T = np.vstack([theta[None], theta[None] + np.diag(GEO_STEP)])
+    step = GEO_STEP if len(theta) == N_PARAMS else GEO_STEP_FREE
+    T = np.vstack([theta[None], theta[None] + np.diag(step)])
     pose = model.pose(T)
     A = np.ascontiguousarray(pose.a[0])
     B = np.ascontiguousarray(pose.b[0])
-    dA = np.ascontiguousarray((pose.a[1:] - pose.a[0]) / GEO_STEP[:, None, None])
-    dB = np.ascontiguousarray((pose.b[1:] - pose.b[0]) / GEO_STEP[:, None, None])
+    dA = np.ascontiguousarray((pose.a[1:] - pose.a[0]) / step[:, None, None])
+    dB = np.ascontiguousarray((pose.b[1:] - pose.b[0]) / step[:, None, None])
     radii = np.ascontiguousarray(model.radii)
     outs, jouts, covs, jcovs = [], [], [], []
     for v in views:
@@ -67,7 +71,7 @@ def residuals_and_jacobian(
         covs.append(c)
         jcovs.append(jc)
     pri = prior_residuals(model, T, pose)
-    jp = ((pri[1:] - pri[0]) / GEO_STEP[:, None]).T
+    jp = ((pri[1:] - pri[0]) / step[:, None]).T
     n_img = sum(len(o) for o in outs) + sum(len(c) for c in covs)
     r = np.concatenate([*outs, *covs, pri[0]])
     J = np.concatenate([*jouts, *jcovs, jp], axis=0)

@@ -12,9 +12,10 @@ fixed inside a frame):
   distal bone 2 dof on top of it (4 per limb; for the joint positions API.md asks for this
   is the same as a 3-dof ball joint plus a hinge, without the twist the capsules cannot see).
 
-27 parameters in all (:data:`N_PARAMS`). :meth:`BodyModel.pose` is batched: ``theta`` is
-``(B, 27)`` and every output carries the batch axis, so that a finite-difference Jacobian
-costs one vectorised call.
+27 parameters in all (:data:`N_PARAMS`), 35 with the eight segment lengths free
+(:data:`N_PARAMS_FREE`: a relative length change per segment, left and right shared).
+:meth:`BodyModel.pose` is batched: ``theta`` is ``(B, 27)`` or ``(B, 35)`` and every output
+carries the batch axis, so that a finite-difference Jacobian costs one vectorised call.
 
 Shape: limbs, neck, clavicles, hands and feet are round cones (capsules with two radii),
 the trunk is three pairs of capsules standing in for the pelvis, abdomen and chest
@@ -43,6 +44,18 @@ LIMBS = (
 )
 N_PARAMS = 27
 SL_T, SL_ROOT, SL_SPINE, SL_HEAD = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 11)
+#: Free segment lengths (``fit_body(free_lengths=True)``): eight more parameters after the
+#: 27 of the pose, one per segment of ``params.subject.segment_lengths`` in this order
+#: (left and right share theirs), each the relative change ``s`` of the model's length
+#: (length ``L (1 + s)``, dimensionless). A ``theta`` of :data:`N_PARAMS_FREE` columns
+#: carries them; one of :data:`N_PARAMS` columns holds the lengths fixed.
+LENGTH_PARAMS = (
+    "torso_neck", "neck_head", "torso_hip", "hip_knee", "knee_ankle",
+    "neck_shoulder", "shoulder_elbow", "elbow_wrist",
+)  # fmt: skip
+N_LENGTHS = len(LENGTH_PARAMS)
+N_PARAMS_FREE = N_PARAMS + N_LENGTHS
+SL_LEN = slice(N_PARAMS, N_PARAMS_FREE)
 
 
 def limb_slice(k: int) -> slice:
@@ -175,11 +188,13 @@ class Pose:
 
 
 class BodyModel:
-    """Rest pose from 15 start joints, fixed bone lengths and radii; :meth:`pose` maps
+    """Rest pose from 15 start joints, bone lengths and radii; :meth:`pose` maps
     parameters to joints and capsules.
 
     ``lengths``: the eight segment lengths of ``params.subject.segment_lengths``
-    (``hullskel.worker.rigid.joints.SEGMENT_NAMES``); ``height`` scales the shape.
+    (``hullskel.worker.rigid.joints.SEGMENT_NAMES``, world units): held by a ``theta`` of
+    :data:`N_PARAMS` columns, scaled by ``1 + s`` (:data:`LENGTH_PARAMS`) by one of
+    :data:`N_PARAMS_FREE`; ``height`` scales the shape (radii, trunk, hands and feet).
     """
 
     def __init__(
@@ -241,9 +256,12 @@ class BodyModel:
 
     # ------------------------------------------------------------------ kinematics
     def pose(self, theta: np.ndarray) -> Pose:
-        """The posed model of parameter vectors ``theta`` ``(B, 27)`` (compiled:
-        :func:`_pose_kernel`; :meth:`pose_numpy` is its NumPy twin)."""
+        """The posed model of parameter vectors ``theta`` ``(B, 27)`` or, with free
+        lengths, ``(B, 35)`` (compiled: :func:`_pose_kernel`; :meth:`pose_numpy` is its
+        NumPy twin)."""
         th = np.ascontiguousarray(np.atleast_2d(np.asarray(theta, dtype=np.float64)))
+        if th.shape[1] not in (N_PARAMS, N_PARAMS_FREE):
+            raise ValueError(f"theta has {th.shape[1]} columns, not {N_PARAMS} or {N_PARAMS_FREE}")
         J, a, b, frames, twist, dirs = _pose_kernel(
             th, self._c_vec, self._c_basis, self._c_dirs, self._c_len
         )
@@ -255,30 +273,35 @@ class BodyModel:
         th = np.atleast_2d(np.asarray(theta, dtype=np.float64))
         B = th.shape[0]
         H = self.height
+        f = length_factors(th)  # (B, 8) length over the model's, by LENGTH_PARAMS
+        fi = {name: f[:, i : i + 1] for i, name in enumerate(LENGTH_PARAMS)}
         p = self.torso0 + th[:, SL_T] * (H / 1000.0)
         R0 = rodrigues(th[:, SL_ROOT])
         Rc = R0 @ rodrigues(th[:, SL_SPINE])
         J = np.empty((B, 15, 3))
         J[:, JI["torso"]] = p
         for s in ("left", "right"):
-            J[:, JI[f"{s}_hip"]] = p + R0 @ self.hip_off[s]
-        neck = p + Rc @ self.neck_off
+            J[:, JI[f"{s}_hip"]] = p + fi["torso_hip"] * (R0 @ self.hip_off[s])
+        neck = p + fi["torso_neck"] * (Rc @ self.neck_off)
         J[:, JI["neck"]] = neck
         for s in ("left", "right"):
-            J[:, JI[f"{s}_shoulder"]] = neck + Rc @ self.sh_off[s]
+            J[:, JI[f"{s}_shoulder"]] = neck + fi["neck_shoulder"] * (Rc @ self.sh_off[s])
         Gh = Rc @ rodrigues(th[:, SL_HEAD] @ self.head_basis.T)
         d_head = Gh @ self.head_dir0
-        J[:, JI["head"]] = neck + self.lengths["neck_head"] * d_head
+        J[:, JI["head"]] = neck + self.lengths["neck_head"] * fi["neck_head"] * d_head
         dirs: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for k, (name, j1, j2, j3, parent) in enumerate(LIMBS):
             d1, b1, l1, d2, b2, l2 = self.limb_rest[k]
+            arm = parent == "chest"
+            f1 = fi["shoulder_elbow" if arm else "hip_knee"]
+            f2 = fi["elbow_wrist" if arm else "knee_ankle"]
             q = th[:, limb_slice(k)]
             G1 = (R0 if parent == "pelvis" else Rc) @ rodrigues(q[:, 0:2] @ b1.T)
             u1 = G1 @ d1
             G2 = G1 @ rodrigues(q[:, 2:4] @ b2.T)
             u2 = G2 @ d2
-            J[:, JI[j2]] = J[:, JI[j1]] + l1 * u1
-            J[:, JI[j3]] = J[:, JI[j2]] + l2 * u2
+            J[:, JI[j2]] = J[:, JI[j1]] + l1 * f1 * u1
+            J[:, JI[j3]] = J[:, JI[j2]] + l2 * f2 * u2
             dirs[name] = (u1, u2)
         hip_mid = 0.5 * (J[:, JI["left_hip"]] + J[:, JI["right_hip"]])
         up_p = unit(p - hip_mid + 1e-9 * self.up)
@@ -343,6 +366,22 @@ class BodyModel:
     def joints_dict(self, theta: np.ndarray) -> dict[str, np.ndarray]:
         J = self.pose(np.asarray(theta)[None]).joints[0]
         return {n: J[i].copy() for i, n in enumerate(JOINT_NAMES)}
+
+    def lengths_at(self, theta: np.ndarray) -> dict[str, float]:
+        """The eight segment lengths (world units) of parameter vector ``theta`` (the
+        model's own when ``theta`` holds the lengths fixed)."""
+        f = length_factors(np.asarray(theta, dtype=np.float64)[None])[0]
+        return {n: float(self.lengths[n] * f[i]) for i, n in enumerate(LENGTH_PARAMS)}
+
+
+def length_factors(theta: np.ndarray) -> np.ndarray:
+    """``(B, 8)`` segment lengths over the model's (:data:`LENGTH_PARAMS` order) of
+    parameter vectors ``(B, P)``: ``1 + s`` with free lengths, ones without."""
+    if theta.shape[1] == N_PARAMS_FREE:
+        return 1.0 + theta[:, SL_LEN]
+    if theta.shape[1] != N_PARAMS:
+        raise ValueError(f"theta has {theta.shape[1]} columns, not {N_PARAMS} or {N_PARAMS_FREE}")
+    return np.ones((theta.shape[0], N_LENGTHS))
 
 
 # Joint and capsule indices the compiled kinematics is written against.
@@ -451,8 +490,13 @@ def _pose_kernel(th, cvec, cbasis, cdirs, clen):  # pragma: no cover - compiled
     fwd_c = np.empty(3)
     fp = np.empty(3)
     hip_mid = np.empty(3)
+    fl = np.ones(8)  # length factors, LENGTH_PARAMS order
+    free = th.shape[1] > 27
     for b in range(nb):
         t = th[b]
+        if free:
+            for i in range(8):
+                fl[i] = 1.0 + t[27 + i]
         for i in range(3):
             p[i] = torso0[i] + t[i] * (H / 1000.0)
         _rot1(t[3], t[4], t[5], R0)
@@ -462,20 +506,20 @@ def _pose_kernel(th, cvec, cbasis, cdirs, clen):  # pragma: no cover - compiled
             J[b, 0, i] = p[i]
         _mv(R0, hip_l, v)
         for i in range(3):
-            J[b, 3, i] = p[i] + v[i]
+            J[b, 3, i] = p[i] + fl[2] * v[i]
         _mv(R0, hip_r, v)
         for i in range(3):
-            J[b, 6, i] = p[i] + v[i]
+            J[b, 6, i] = p[i] + fl[2] * v[i]
         _mv(Rc, neck_off, v)
         for i in range(3):
-            neck[i] = p[i] + v[i]
+            neck[i] = p[i] + fl[0] * v[i]
             J[b, 1, i] = neck[i]
         _mv(Rc, sh_l, v)
         for i in range(3):
-            J[b, 9, i] = neck[i] + v[i]
+            J[b, 9, i] = neck[i] + fl[5] * v[i]
         _mv(Rc, sh_r, v)
         for i in range(3):
-            J[b, 12, i] = neck[i] + v[i]
+            J[b, 12, i] = neck[i] + fl[5] * v[i]
         hb = cbasis[0]
         for i in range(3):
             w[i] = hb[i, 0] * t[9] + hb[i, 1] * t[10]
@@ -483,7 +527,7 @@ def _pose_kernel(th, cvec, cbasis, cdirs, clen):  # pragma: no cover - compiled
         _mm(Rc, Rl, G1)
         _mv(G1, head_dir0, d_head)
         for i in range(3):
-            head[i] = neck[i] + clen[8] * d_head[i]
+            head[i] = neck[i] + clen[8] * fl[1] * d_head[i]
             J[b, 2, i] = head[i]
             dirs[b, 8, i] = d_head[i]
         for k in range(4):
@@ -497,10 +541,13 @@ def _pose_kernel(th, cvec, cbasis, cdirs, clen):  # pragma: no cover - compiled
                 _mm(R0, Rl, G1)
             else:
                 _mm(Rc, Rl, G1)
+            # legs: hip_knee, knee_ankle (3, 4); arms: shoulder_elbow, elbow_wrist (6, 7)
+            f1 = fl[3] if k < 2 else fl[6]
+            f2 = fl[4] if k < 2 else fl[7]
             _mv(G1, cdirs[2 * k], v)
             for i in range(3):
                 dirs[b, 2 * k, i] = v[i]
-                J[b, j2, i] = J[b, j1, i] + clen[2 * k] * v[i]
+                J[b, j2, i] = J[b, j1, i] + clen[2 * k] * f1 * v[i]
             for i in range(3):
                 w[i] = b2[i, 0] * t[q0 + 2] + b2[i, 1] * t[q0 + 3]
             _rot1(w[0], w[1], w[2], Rl)
@@ -508,7 +555,7 @@ def _pose_kernel(th, cvec, cbasis, cdirs, clen):  # pragma: no cover - compiled
             _mv(G2, cdirs[2 * k + 1], v)
             for i in range(3):
                 dirs[b, 2 * k + 1, i] = v[i]
-                J[b, j3, i] = J[b, j2, i] + clen[2 * k + 1] * v[i]
+                J[b, j3, i] = J[b, j2, i] + clen[2 * k + 1] * f2 * v[i]
         for i in range(3):
             hip_mid[i] = 0.5 * (J[b, 3, i] + J[b, 6, i])
             v[i] = p[i] - hip_mid[i] + 1e-9 * up[i]

@@ -6,7 +6,9 @@ swapped; both; when a hand is up by the head, each other upper chain taken as th
 when both hands are above the head, an arms-up body at three statures and its mirror,
 since the rigid stage then takes its stature from the hands), fits each for a few
 iterations on the 1/4 pyramid level, keeps the best two, finishes them on the 1/2 level
-and answers the lower energy. A hypothesis that relabels the rigid stage's chains must win
+and answers the lower energy; with ``free_lengths`` the winner then goes on with its eight
+segment lengths free too (:data:`LENGTH_LEVELS`). More starts (a take's previous frame)
+come in as ``extra_starts``. A hypothesis that relabels the rigid stage's chains must win
 by a margin (:data:`LR_MARGIN` times the rigid stage's left/right confidence for a
 left/right swap, :data:`ALT_MARGIN` for another head or arms-up).
 
@@ -15,7 +17,7 @@ Marquardt damping. Its Jacobian is analytic (``jacobian.py``: the image terms in
 form through the projection, one compiled kernel per camera); ``jacobian="fd"`` keeps the
 first version's forward finite differences in one batched call (every perturbed parameter
 vector is a row of the batch the model and the energy take) as the naive twin. The damping
-is chosen among three trial steps, in one batched call. A solve ends early when an
+is chosen among the trial steps of :data:`LM_TRIALS`, in one batched call. A solve ends early when an
 accepted step lowers the cost by less than :data:`REL_STOP`; a coarse hypothesis far
 behind the best after :data:`PRUNE_AFTER` iterations is not iterated further.
 """
@@ -29,12 +31,20 @@ from typing import Any
 
 import numpy as np
 from hullskel.worker.joint_set import JOINT_NAMES
-from hullskel.worker.rigid.fit.energy import View, bilinear, make_views, project, residuals
+from hullskel.worker.rigid.fit.energy import (
+    View,
+    bilinear,
+    make_views,
+    project,
+    residuals,
+)
 from hullskel.worker.rigid.fit.jacobian import residuals_and_jacobian
 from hullskel.worker.rigid.fit.model import (
     CAPSULE_INDEX,
     CAPSULES,
+    N_LENGTHS,
     N_PARAMS,
+    N_PARAMS_FREE,
     SCALED,
     BodyModel,
     lengths_from_joints,
@@ -54,12 +64,35 @@ FINISH_WITHIN = 1.3
 #: Pruning (``fit_body(prune=True)``): after this many coarse iterations, a hypothesis
 #: this many times the best (ranked) energy is not iterated further on the coarse level
 #: (far above FINISH_WITHIN: ranked that far behind, none was seen to come back).
-PRUNE_AFTER, PRUNE_RATIO = 2, 2.0
+PRUNE_AFTER, PRUNE_RATIO = 2, 1.6
 #: Relative energy margin a left/right swap needs over the rigid labelling, per unit of
 #: the rigid stage's left/right confidence.
 LR_MARGIN = 0.25
-#: Finite-difference steps: radians for rotations, 1/1000 stature units for the translation.
+#: Finite-difference steps: radians for rotations, 1/1000 stature units for the translation;
+#: with free lengths (``FD_STEP_FREE``) also 1e-3 of each relative length change.
 FD_STEP = np.r_[np.full(3, 0.5), np.full(N_PARAMS - 3, 1e-3)]
+FD_STEP_FREE = np.r_[FD_STEP, np.full(N_LENGTHS, 1e-3)]
+#: When free segment lengths are fitted: "winner" (the hypotheses are fitted and ranked
+#: with the given lengths, then the winner's pose and lengths together for
+#: :data:`LENGTH_ITERS` more iterations on the fine level: free lengths let a wrong
+#: labelling bend its bones to the silhouettes and win; a lone finalist gets its lengths
+#: free in its fine fit), "fine" (the finalists' fine fits with free lengths) or "both"
+#: (every fit).
+LENGTH_LEVELS = "winner"
+LENGTH_ITERS = 6
+#: "winner": a lone finalist's fine fit frees its lengths at once (one solve of up to
+#: ``fine_iters + LENGTH_ITERS`` iterations). Off: ~2 fewer iterations a frame, but two
+#: dev frames of ~100 came out 25-30 mm worse (the lengths moved before the pose had
+#: settled on the fine level).
+LONE_FREE = False
+#: "winner": the finalists' fixed-length fine fits only rank them (the winner goes on with
+#: its lengths free), so they stop after this many iterations (3 of up to 8: ~3 fewer
+#: iterations a frame, no worse on the dev frames).
+RANK_ITERS = 3
+#: The damping factors tried each iteration, in one batched call, as multiples of the
+#: current one (a third, 10x, as first written, saved no iteration on the dev frames and
+#: cost ~10 % of each; a failed step raises the damping 100x).
+LM_TRIALS = (0.1, 1.0)
 #: An accepted step that lowers the cost by less than this share ends the solve (the
 #: first version's 1e-4, ``REL_STOP_FD``, stays with ``jacobian="fd"``: 3e-3 saves ~4 of
 #: ~18 iterations a frame and moved no frame's MPJPE by over 1.2 mm on 48 bench frames).
@@ -77,6 +110,9 @@ class FitResult:
     energies: dict[str, float] = field(default_factory=dict)
     theta: np.ndarray | None = None
     model: BodyModel | None = None
+    #: The eight segment lengths the fitted joints have (world units): fitted with
+    #: ``free_lengths``, else the given ones (times an arms-up hypothesis's stature factor).
+    lengths: dict[str, float] = field(default_factory=dict)
 
 
 def _huber(r: np.ndarray, n_img: int) -> tuple[float, np.ndarray]:
@@ -95,11 +131,16 @@ def _costs(R: np.ndarray, n_img: int) -> np.ndarray:
     return c + 0.5 * np.sum(R[:, n_img:] ** 2, axis=1)
 
 
+def _fd_step(n: int) -> np.ndarray:
+    return FD_STEP if n == N_PARAMS else FD_STEP_FREE
+
+
 def jacobian(model: BodyModel, views: list[View], theta: np.ndarray) -> np.ndarray:
     """``(N, P)`` forward-difference Jacobian in one batched evaluation (row 0 is theta)."""
-    T = np.vstack([theta[None], theta[None] + np.diag(FD_STEP)])
+    h = _fd_step(len(theta))
+    T = np.vstack([theta[None], theta[None] + np.diag(h)])
     R, _ = residuals(model, views, T)
-    return ((R[1:] - R[0]) / FD_STEP[:, None]).T
+    return ((R[1:] - R[0]) / h[:, None]).T
 
 
 @njit(cache=True)
@@ -157,9 +198,10 @@ def levenberg_marquardt(
         """(r (N,), J (N, P), n_img) at ``th``."""
         if jacobian == "analytic":
             return residuals_and_jacobian(model, views, th)
-        T = np.vstack([th[None], th[None] + np.diag(FD_STEP)])
+        h = _fd_step(len(th))
+        T = np.vstack([th[None], th[None] + np.diag(h)])
         R, n = residuals(model, views, T)
-        return R[0], np.ascontiguousarray(((R[1:] - R[0]) / FD_STEP[:, None]).T), n
+        return R[0], np.ascontiguousarray(((R[1:] - R[0]) / h[:, None]).T), n
 
     done = 0
     r, J, n_img = linearise(theta)
@@ -170,7 +212,7 @@ def levenberg_marquardt(
         A, g = _normal_equations(J, w, r)
         D = np.diag(A).copy() + 1e-9
         steps = []
-        lams = (lam * 0.1, lam, lam * 10.0)
+        lams = tuple(lam * f for f in LM_TRIALS)
         for lm in lams:
             try:
                 steps.append(-np.linalg.solve(A + lm * np.diag(D), g))
@@ -385,6 +427,9 @@ def fit_body(
     scale_free: bool = False,
     jacobian: str = "analytic",
     prune: bool | None = None,
+    extra_starts: dict[str, dict[str, np.ndarray]] | None = None,
+    free_lengths: bool | None = None,
+    fill_holes: int | None = 0,
 ) -> FitResult:
     """Fit the body model to the silhouettes from the rigid stage's joints ``start``.
 
@@ -397,20 +442,42 @@ def fit_body(
     and no pruning). ``prune``: stop the coarse fit of a hypothesis after
     :data:`PRUNE_AFTER` iterations when it is :data:`PRUNE_RATIO` times behind the best
     (such never gets finished); None: on with the analytic Jacobian, off with "fd".
+    ``extra_starts``: more start poses (name -> the 15 joints of ``JOINT_NAMES``, world
+    units), e.g. a take's previous frame; each is one more hypothesis, named
+    ``"extra:<name>"`` in the result, ranked without a relabelling margin.
+    ``free_lengths``: fit the eight segment lengths too (left and right shared), from
+    ``lengths`` as the prior (``energy.W_LEN``, within ``energy.LEN_BOUND``); False holds
+    them (the subject's lengths were given); None: free when ``scale_free``. The result's
+    ``lengths`` are those of the fitted joints. ``fill_holes``: silhouette holes up to
+    this many px are filled first, as the carve fills them (``params.fill_holes``, see
+    :func:`hullskel.worker.rigid.fit.energy.make_views`; 0: the silhouettes as given).
     """
     if prune is None:
         prune = jacobian != "fd"
+    if free_lengths is None:
+        free_lengths = scale_free
+    n_coarse = N_PARAMS_FREE if free_lengths and LENGTH_LEVELS == "both" else N_PARAMS
+    free_finals = free_lengths and LENGTH_LEVELS in ("both", "fine")
     rel_stop = REL_STOP_FD if jacobian == "fd" else REL_STOP
     t0 = time.perf_counter()
     up = np.asarray(rig.up if up is None else up, dtype=np.float64)
     L = dict(lengths) if lengths else lengths_from_joints(start)
-    coarse = make_views(rig, silhouettes, LEVELS[0], inner=False)
-    fine = make_views(rig, silhouettes, LEVELS[-1])
+    # each level from the images (a coarse mask made from the fine one's is biased by the
+    # double rounding: +20 % coarse energy, enough to reorder hypotheses)
+    coarse = make_views(rig, silhouettes, LEVELS[0], inner=False, fill_holes=fill_holes)
+    fine = make_views(rig, silhouettes, LEVELS[-1], fill_holes=fill_holes)
     if not coarse:
         raise ValueError("no silhouette to fit")
     base = BodyModel(start, L, height, up)
     rscale = estimate_radius_scale(base, fine)
     hyps = hypotheses(start, segments, L, up, ARMS_UP_SCALES if scale_free else (1.0,))
+    for name, joints in (extra_starts or {}).items():
+        missing = [n for n in JOINT_NAMES if n not in joints]
+        if missing:
+            raise ValueError(f"extra start {name!r} lacks joints {missing}")
+        hyps.append(
+            (f"extra:{name}", {n: np.asarray(joints[n], dtype=np.float64) for n in JOINT_NAMES})
+        )
     # another left/right labelling than the rigid stage's must win by a margin that grows
     # with the rigid stage's own left/right confidence (its anatomy rules are good; the
     # silhouettes tell left from right only by the feet and the joint limits)
@@ -431,7 +498,7 @@ def fit_body(
         model = BodyModel(J0, Lf, height * f, up, rscale)
         st: dict = {}
         th, cost, n = levenberg_marquardt(
-            model, coarse, np.zeros(N_PARAMS), first, jacobian=jacobian, state=st,
+            model, coarse, np.zeros(n_coarse), first, jacobian=jacobian, state=st,
             rel_stop=rel_stop,
         )  # fmt: skip
         iters += n
@@ -455,19 +522,37 @@ def fit_body(
     finals = []
     # a runner-up far behind on the coarse level is not finished (it never wins there)
     lead = [r for r in runs[:keep] if rank(r) <= FINISH_WITHIN * rank(runs[0])]
+    # a lone finalist has no rival to be ranked against: its lengths join at once (one
+    # fine solve instead of a fixed-length one and the lengths' after it)
+    alone = LONE_FREE and free_lengths and len(lead) == 1 and not free_finals
     for _cost, name, model, th in lead:
+        if (free_finals or alone) and len(th) == N_PARAMS:  # the lengths join here
+            th = np.r_[th, np.zeros(N_LENGTHS)]
+        if alone:
+            its = fine_iters + LENGTH_ITERS
+        elif free_lengths and not free_finals:  # only ranks: the winner goes on
+            its = min(fine_iters, RANK_ITERS)
+        else:
+            its = fine_iters
         th2, cost2, n = levenberg_marquardt(
-            model, fine, th, fine_iters, jacobian=jacobian, rel_stop=rel_stop
+            model, fine, th, its, jacobian=jacobian, rel_stop=rel_stop
         )
         iters += n
         finals.append((cost2, name, model, th2))
     finals.sort(key=rank)
     best_cost, best_name, model, theta = finals[0]
+    ranked_cost = best_cost  # the finalists' gap is measured as they were ranked
+    if free_lengths and len(theta) == N_PARAMS:
+        theta, best_cost, n = levenberg_marquardt(
+            model, fine, np.r_[theta, np.zeros(N_LENGTHS)], LENGTH_ITERS, jacobian=jacobian,
+            rel_stop=rel_stop,
+        )  # fmt: skip
+        iters += n
     R, n_img = residuals(model, fine, theta[None])
     n_res = max(n_img, 1)
     energy = best_cost / n_res
     if len(finals) > 1:
-        gap = (rank(finals[1]) - rank(finals[0])) / max(best_cost, 1e-9)
+        gap = (rank(finals[1]) - rank(finals[0])) / max(ranked_cost, 1e-9)
     else:  # the coarse margin (at least FINISH_WITHIN - 1) stands for the gap
         gap = (rank(runs[1]) - rank(runs[0])) / max(runs[0][0], 1e-9) if len(runs) > 1 else 1.0
     joints = model.joints_dict(theta)
@@ -483,6 +568,7 @@ def fit_body(
         energies={**{k: round(v, 3) for k, v in energies_coarse.items()}, "final": best_cost},
         theta=theta,
         model=model,
+        lengths=model.lengths_at(theta),
     )
 
 
