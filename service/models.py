@@ -134,12 +134,15 @@ class SkeletonGraph(_Open):
 
 class FitSummary(_Open):
     """The body fit's outcome: the labelling hypothesis that won, its energy (mean robust
-    cost per residual, px^2), the solver's iterations and the stage's ms."""
+    cost per residual, px^2), the solver's iterations, the stage's ms and the segment
+    lengths of the fitted joints (rig units; measured from the silhouettes unless
+    ``params.subject.segment_lengths`` gave them)."""
 
     hypothesis: str
     energy: float
     iterations: int
     ms: float
+    lengths: dict[str, float] | None = None
 
 
 class Result(_Open):
