@@ -12,6 +12,11 @@
   to the torso (one that jumps a gap is linked to the chest instead, :data:`ARM_GOAL`)
   and the two longest paths are the arms.
 
+A body that is not upright has no lowest or highest points to go by: the caller finds its
+extremities from the shape (:func:`skeleton_tips` on the arc lengths of
+:func:`geodesic_from`) and names the head and the feet (``starts``); ``up`` is then the
+trunk's own axis.
+
 Every path is returned root first (torso -- for a relinked arm the chest -- to extremity).
 Distances are world units and scale with the subject's height ``height`` and the point spacing, never fixed numbers.
 """
@@ -229,18 +234,23 @@ def segment_skeleton(
     height: float,
     spacing: float,
     density: np.ndarray | None = None,
+    starts: dict[str, list[int]] | None = None,
 ) -> Segmentation:
     """Link legs, spine and arms of skeleton ``points`` (N, 3) to the torso point.
 
     ``height`` is the subject's (estimated) stature and ``spacing`` the point spacing,
     both world units. ``density`` (N,), optional, is the occupied share of a cube of
     half-side :data:`HEAD_CUBE` H around each point (:func:`hullskel.worker.rigid.torso.box_density`):
-    it tells a head from a raised hand. Limbs that cannot be linked are missing from the
-    result (the caller decides what to do) and a warning says so.
+    it tells a head from a raised hand. ``starts``, optional, names the extremities found
+    from the body's shape rather than from ``up`` (a body that is not upright):
+    ``{"legs": [foot, foot], "spine": [head]}`` point indices, tried before the lowest and
+    highest points. Limbs that cannot be linked are missing from the result (the caller
+    decides what to do) and a warning says so.
     """
     pts = np.asarray(points, dtype=np.float64)
     n = len(pts)
     up = np.asarray(up, dtype=np.float64)
+    starts_given = starts
     warnings: list[str] = []
     r_link = max(0.10 * height, 4.0 * spacing)
     nbrs = neighbours(pts, r_link)
@@ -260,6 +270,8 @@ def segment_skeleton(
         # left (a shadow or phantom blob at the floor can hold the lowest points and link
         # to nothing), until a path at least LEG_MIN_LENGTH * H long links.
         starts = list(order[:3])
+        given = [i for i in (starts_given or {}).get("legs", [])[leg_no : leg_no + 1]]
+        starts = [int(i) for i in given if not excluded[i]] + starts
         if len(cand) > 3:
             labels = radius_components(pts[cand], 2.5 * spacing)
             lowest = {}
@@ -301,6 +313,8 @@ def segment_skeleton(
         thick = thick[_tips(pts, thick, 3.0 * spacing)]
         if len(thick):
             starts.insert(0, int(thick[np.argmax(h[thick])]))
+    given = [int(i) for i in (starts_given or {}).get("spine", []) if not excluded[i]]
+    starts = given + starts
     for start in starts:
         r = link(int(start), excluded)
         if r.ok and len(r.path) >= 2:
@@ -383,3 +397,63 @@ def cut_at_junction(arm: Limb, spine: np.ndarray, radius: float) -> tuple[np.nda
 def unit(v: np.ndarray) -> np.ndarray:
     n = float(np.linalg.norm(v))
     return v / n if n > 0 and math.isfinite(n) else np.zeros_like(v)
+
+
+def geodesic_from(
+    points: np.ndarray, nbrs: Neighbours, spacing: float, source: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Arc length ``(N,)`` (world) from ``source`` along the skeleton to every point, and
+    the shortest-path predecessors ``(N,)`` (-1 at the source and where unreachable).
+
+    The paths are the linker's geodesics (:meth:`_Linker.geodesic`: a hop of length d costs
+    ``d (1 + (d / 3 spacings)^2)``, so gaps are crossed only where the skeleton has one);
+    the arc length is measured along them, unreachable points get ``inf``.
+    """
+    from scipy.sparse.csgraph import dijkstra
+
+    n = len(points)
+    rows = np.repeat(np.arange(n), nbrs.idx.shape[1])
+    cols = nbrs.idx.ravel()
+    d = nbrs.dist.ravel()
+    ok = cols >= 0
+    w = d[ok] * (1.0 + (d[ok] / (3.0 * spacing)) ** 2) + 1e-9
+    g = coo_matrix((w, (rows[ok], cols[ok])), shape=(n, n)).tocsr()
+    cost, pred = dijkstra(g, directed=False, indices=int(source), return_predecessors=True)
+    arc = np.full(n, np.inf)
+    arc[source] = 0.0
+    for i in np.argsort(cost, kind="stable"):
+        p = pred[i]
+        if np.isfinite(cost[i]) and p >= 0:
+            arc[i] = arc[p] + float(np.linalg.norm(points[i] - points[p]))
+    pred = np.where(pred < 0, -1, pred).astype(np.int64)
+    return arc, pred
+
+
+def skeleton_tips(
+    points: np.ndarray, arc: np.ndarray, radius: float, apart: float, min_share: float = 0.3
+) -> np.ndarray:
+    """The skeleton's extremities, orientation-free: indices ``(T,)`` of the points farthest
+    along the skeleton from a root in their neighbourhood.
+
+    A point is a tip when no point within ``radius`` (world) lies farther along the skeleton
+    (``arc``, :func:`geodesic_from` from a trunk point); tips closer than ``apart`` to a
+    farther one (a hand's fork) and those nearer the root than ``min_share`` of the farthest
+    (bumps on the trunk) are dropped. Sorted farthest first.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    finite = np.isfinite(arc)
+    if not finite.any():
+        return np.zeros(0, np.int64)
+    a = np.where(finite, arc, -np.inf)
+    tree = cKDTree(pts)
+    cand = []
+    for i in np.flatnonzero(finite & (a >= min_share * a.max())):
+        nb = tree.query_ball_point(pts[i], radius)
+        if a[i] >= max(a[j] for j in nb):
+            cand.append(int(i))
+    cand.sort(key=lambda i: -a[i])
+    kept: list[int] = []
+    for i in cand:
+        if all(np.linalg.norm(pts[i] - pts[j]) >= apart for j in kept):
+            kept.append(i)
+    return np.asarray(kept, dtype=np.int64)

@@ -17,6 +17,17 @@ otherwise :class:`RigidError` names the step that could not proceed. A distal bo
 skeleton stops short of (a forearm or shank cut away by one view's silhouette) continues
 the proximal bone (:func:`_reach`); a continued standing shank that lands below the
 volume also gives back the stature the hull's extent lost.
+
+All of that leans on the rig's up (legs are the lowest chains, the head the highest, the
+feet stand on the volume's bottom, the stature is the volume's extent along up). A body
+that is not upright -- crawling, rolling, upside down in a cartwheel -- is told from the
+hull itself (:func:`_body_frame`): the trunk's axis (its thickest skeleton points) is far
+from up, or the head (the thickest extremity) is at its bottom end. Such a frame is
+labelled in the body's own frame: the trunk axis, pelvis to chest, replaces up; the head
+is the thick tip, the feet the two extremities farthest from it along the skeleton; the
+stature is the skeleton's head-to-foot span; no leg stands on a floor, and knees and
+elbows may sit at a fold of their limb (:func:`_step_folded`). Upright frames take none of
+these paths and keep their answers.
 """
 
 from __future__ import annotations
@@ -39,13 +50,17 @@ from hullskel.worker.rigid.limbs import (
     HEAD_CUBE,
     Limb,
     Segmentation,
+    arc_length,
     cut_at_junction,
+    geodesic_from,
+    neighbours,
     resample_polylines,
     segment_skeleton,
+    skeleton_tips,
     unit,
 )
 from hullskel.worker.rigid.priors import ANKLE_HEIGHT, FILL_LENGTHS, TORSO_ABOVE_HIPS
-from hullskel.worker.rigid.torso import box_density, torso_point
+from hullskel.worker.rigid.torso import box_density, surface_distance, torso_point, trunk_axis
 
 JOINT_NAMES = (
     "torso", "neck", "head",
@@ -131,6 +146,125 @@ def _straight(a: np.ndarray, direction: np.ndarray, length: float, step: float) 
     return a[None] + np.linspace(0.0, length, m + 1)[:, None] * unit(direction)[None]
 
 
+#: The trunk's axis (:func:`hullskel.worker.rigid.torso.trunk_axis`) at least this cosine
+#: from the rig's up is a vertical trunk (upright, or upside down): dev frames standing,
+#: walking, running and jumping 0.82-1.0, cartwheels 0.78, crawling and rolling 0.19-0.33
+#: (53 deg from up is the boundary).
+UPRIGHT_COS = 0.6
+#: A skeleton point this thick (share of the thickest point's surface distance) or more
+#: ends in a head: dev frames' heads 0.37-0.59, hands and feet 0.1-0.3 (a shadow blob or a
+#: fat hull at the floor can reach 0.5, so the thickest tip alone does not decide upright).
+HEAD_THICKNESS = 0.35
+#: Arc length along the skeleton from the head's end to a foot's end, in statures: dev
+#: frames of both families, upright and clean, 1.14-1.24 (the skeleton runs from inside
+#: the head to the toes, and the legs' path bends through the pelvis).
+HEAD_TO_FOOT_SPAN = 1.19
+#: An upside-down body's feet are above the trunk's centre (statures; dev cartwheels and
+#: rolls: 0.08-0.45 H).
+FEET_ABOVE_TRUNK = 0.0
+#: The head's end is nearer the trunk's centre along the skeleton than either foot's, by
+#: this factor at least (0.35 H against 0.6-0.7 H; dev frames 0.44-0.55).
+HEAD_NEARER_TRUNK = 0.75
+
+
+@dataclass
+class _BodyFrame:
+    """A subject that is not upright: its trunk ``axis`` (unit, pelvis to chest, world),
+    ``tilt`` from the rig's up (radians), the ``head`` and ``feet`` skeleton-point
+    indices, and the ``stature`` (world units) from the skeleton's span."""
+
+    axis: np.ndarray
+    tilt: float
+    head: int
+    feet: tuple[int, ...]
+    stature: float
+
+
+def _body_frame(
+    pts: np.ndarray,
+    occ: np.ndarray,
+    origin: np.ndarray,
+    voxel: float,
+    up: np.ndarray,
+    spacing: float,
+) -> _BodyFrame | None:
+    """None when the subject is upright, else its own frame (:class:`_BodyFrame`).
+
+    The trunk is the thickest part of a body: its axis comes from the skeleton's
+    thickest points. The head is the thickest of the skeleton's extremities (a round,
+    thick tip; hands and feet are thin), the feet are the two extremities farthest from
+    it along the skeleton, and the head's side of the trunk is the chest's. A trunk
+    within :data:`UPRIGHT_COS` of up with the head's end upwards is upright; so is one
+    whose top holds a thick tip (a head) even if a thicker tip lies below (a foot in a
+    shadow blob): only a body whose every high extremity is thin, and whose feet are
+    above its trunk, is upside down. A "head" farther from the trunk along the skeleton
+    than its feet ends a limb, and the rig's up stays. Upright frames keep the rig's up
+    and every rule that leans on it (lowest points are feet, the floor); this function
+    answers None for them, and when it cannot tell.
+
+    Parameters
+    ----------
+    pts : (N, 3) float
+        Resampled curve-skeleton points, world units.
+    occ : (nz, ny, nx) bool
+        The volume.
+    origin : (3,) float
+        World centre of voxel [0, 0, 0].
+    voxel : float
+        Voxel size, world units.
+    up : (3,) float
+        The rig's unit up vector.
+    spacing : float
+        The skeleton points' spacing, world units.
+
+    Returns
+    -------
+    _BodyFrame or None
+    """
+    th = surface_distance(occ, origin, voxel, pts)
+    if not np.any(th > 0):
+        return None
+    centre, a = trunk_axis(pts, th)
+    if not np.any(a):
+        return None
+    upright_axis = abs(float(a @ up)) >= UPRIGHT_COS
+    top = int(np.argmax(pts @ up))
+    if upright_axis and th[top] >= HEAD_THICKNESS * th.max():
+        return None  # a vertical trunk with a thick top: upright (the common case, cheap)
+    nbrs = neighbours(pts, 8.0 * spacing)
+    root = int(np.argmin(np.linalg.norm(pts - centre, axis=1)))
+    arc, _ = geodesic_from(pts, nbrs, spacing, root)
+    tips = skeleton_tips(pts, arc, 3.0 * spacing, 6.0 * spacing)
+    if len(tips) < 3:
+        return None
+    head = int(tips[np.argmax(th[tips])])
+    if th[head] < HEAD_THICKNESS * th.max():
+        return None  # no tip is a head: nothing better than the rig's up to go on
+    axis = a if float((pts[head] - centre) @ a) >= 0 else -a
+    if upright_axis:
+        if float(axis @ up) > 0:
+            return None
+        high = tips[(pts[tips] - centre) @ up > 0]
+        if np.any(th[high] >= HEAD_THICKNESS * th.max()):
+            return None  # a head above the trunk: upright, a foot merely looked thicker
+    arc_h, _ = geodesic_from(pts, nbrs, spacing, head)
+    others = [int(t) for t in tips if t != head and np.isfinite(arc_h[t])]
+    if len(others) < 2:
+        return None
+    others.sort(key=lambda t: -arc_h[t])
+    feet = tuple(others[:2])
+    if arc[head] > HEAD_NEARER_TRUNK * min(arc[f] for f in feet):
+        return None  # the "head" ends a limb (a foot in a shadow blob): not a body's frame
+    stature = float(np.mean(arc_h[list(feet)])) / HEAD_TO_FOOT_SPAN
+    if upright_axis and np.any((pts[list(feet)] - centre) @ up < FEET_ABOVE_TRUNK * stature):
+        # Upside down, the feet are up in the air. A "head" whose farthest extremities
+        # hang below the trunk is a foot (thick in a shadow blob) of an upright body whose
+        # head the skeleton lost (a fist against the face).
+        return None
+    tilt = math.acos(float(np.clip(axis @ up, -1.0, 1.0)))
+    return _BodyFrame(axis, tilt, head, feet, stature)
+
+
 def rigid_skeleton(
     polylines: list[np.ndarray], hull: Any, up: np.ndarray, params: Any = None
 ) -> Rigid:
@@ -170,11 +304,25 @@ def rigid_skeleton(
     if not occ.any():
         raise RigidError("torso", "the volume is empty")
     cog, height_hull = _cog_and_extent(occ, origin, voxel, up)
-    height = height_given or height_hull
     spacing = SPACING_VOXELS * voxel
     pts = resample_polylines(list(polylines or []), spacing)
     if len(pts) < 10:
         raise RigidError("torso", f"the curve skeleton has {len(pts)} points; too few for a body")
+    # Is the subject upright? If not, the trunk's own axis (pelvis to chest) plays the
+    # part of ``up`` from here on, the stature comes from the skeleton's span rather than
+    # the volume's extent along up, the extremities are told apart by shape and there is
+    # no floor to stand on.
+    frame = _body_frame(pts, occ, origin, voxel, up, spacing)
+    starts = None
+    if frame is not None:
+        up = frame.axis
+        height_hull = frame.stature
+        starts = {"legs": list(frame.feet), "spine": [frame.head]}
+        warnings.append(
+            f"the subject is not upright (trunk {math.degrees(frame.tilt):.0f} deg from up): "
+            "limbs labelled from the body's shape, stature from its skeleton"
+        )
+    height = height_given or height_hull
 
     # 5.1 torso
     # Volume density only where the torso can be (the snap looks near the centre of gravity).
@@ -190,7 +338,7 @@ def rigid_skeleton(
     above = np.flatnonzero(pts @ up > pts[torso_idx] @ up + HEAD_ABOVE_TORSO * height)
     tip_density = np.zeros(len(pts))
     tip_density[above] = box_density(occ, origin, voxel, pts[above], HEAD_CUBE * height)
-    seg = segment_skeleton(pts, torso_idx, up, height, spacing, tip_density)
+    seg = segment_skeleton(pts, torso_idx, up, height, spacing, tip_density, starts)
     warnings.extend(seg.warnings)
     if not seg.legs:
         raise RigidError(
@@ -203,8 +351,12 @@ def rigid_skeleton(
         height = height_hull
     lengths = segment_lengths(height, lengths_given)
     filled: list[tuple[np.ndarray, np.ndarray]] = []
-    # the sole: the volume's bottom along up
-    floor = float(np.min(_along_up(occ, origin, voxel, up))) - 0.5 * voxel
+    # the sole: the volume's bottom along up (a body that is not upright stands on no floor)
+    floor = (
+        None
+        if frame is not None
+        else float(np.min(_along_up(occ, origin, voxel, up))) - 0.5 * voxel
+    )
     given = frozenset(lengths_given or {})
     rigid = _joints(
         seg,
@@ -220,8 +372,9 @@ def rigid_skeleton(
         filled,
         floor,
         given,
+        frame is not None,
     )
-    if height_given is None and filled:
+    if height_given is None and filled and frame is None:
         # An ankle continued below the volume's lowest point: the standing shank and foot
         # are missing from the hull (one view lost them), so the hull's extent is short of
         # the stature. The stature then reaches from the top down to that ankle plus the
@@ -288,10 +441,13 @@ def _joints(
     shank_filled: list[tuple[np.ndarray, np.ndarray]] | None = None,
     floor: float | None = None,
     given: frozenset[str] = frozenset(),
+    folded: bool = False,
 ) -> Rigid:
     """The 15 joints on a segmentation; ``floor`` is the sole's height along ``up`` (the
     volume's bottom), ``given`` the names of the segment lengths the caller gave (those
-    are not measured)."""
+    are not measured); ``folded``: knees and elbows may sit at a fold of their limb's path
+    (:func:`_step_folded`; a body that is not upright crawls, tucks and kneels)."""
+    step_joint = _step_folded if folded else step_along
     shank_filled = [] if shank_filled is None else shank_filled
     torso = seg.points[seg.torso_index].copy()
     conf: dict[str, float] = {}
@@ -452,7 +608,7 @@ def _joints(
             ok2 = ok3 = True
             shin = step_along(leg.path, knee, 0.5 * np.linalg.norm(ankle - knee), k + 1)[0]
         else:
-            knee, k, ok2 = step_along(leg.path, hip, Lleg["hip_knee"], leg_start[i])
+            knee, k, ok2 = step_joint(leg.path, hip, Lleg["hip_knee"], leg_start[i])
             shin = step_along(leg.path, knee, 0.5 * Lleg["knee_ankle"], k + 1)[0]
             ankle, k, ok3 = _reach(
                 leg.path,
@@ -481,7 +637,7 @@ def _joints(
     # Arms: shoulders beside the neck, elbow and wrist along each arm.
     arm_signs = (1.0, -1.0) if (uppers[0] - uppers[1]) @ lat >= 0 else (-1.0, 1.0)
     arm_joints = [
-        _arm_joints(arm, part, sgn, lat, neck, L, line_occ)
+        _arm_joints(arm, part, sgn, lat, neck, L, line_occ, step_joint)
         for arm, part, sgn in zip(arms, arm_parts, arm_signs, strict=True)
     ]
 
@@ -637,6 +793,58 @@ def _common_prefix(a: np.ndarray, b: np.ndarray, radius: float) -> int:
 
 def _nearest(path: np.ndarray, p: np.ndarray) -> int:
     return int(np.argmin(np.linalg.norm(path - p, axis=1)))
+
+
+#: :func:`_step_folded`: the joint is looked for within this many times the bone's length
+#: of path (the path starts beside the proximal joint, not on it: the legs' junction is
+#: medial to the hips) ...
+FOLD_SLACK = 1.3
+#: ... and a fold counts when the path comes this close to the bone's length before it
+#: turns back (a path that never gets that far is short, not folded).
+FOLD_REACH = 0.7
+
+
+def _step_folded(
+    path: np.ndarray, origin: np.ndarray, length: float, start: int = 0
+) -> tuple[np.ndarray, int, bool]:
+    """:func:`step_along` for a limb that may fold back on itself at the joint.
+
+    A knee bent past a right angle (kneeling, crawling, a tucked roll) brings the path
+    back towards the hip before the thigh's length is reached, and the first path point
+    that far from the hip is down the shank or in the foot. Within :data:`FOLD_SLACK`
+    times ``length`` of arc from ``start`` the joint is the first point at ``length``
+    from ``origin``; where the path gets no farther than that, its farthest point from
+    ``origin`` (the fold) if at least :data:`FOLD_REACH` of ``length`` away.
+
+    Parameters
+    ----------
+    path : (M, 3) float
+        The limb's path, root first, world units.
+    origin : (3,) float
+        The proximal joint, world units.
+    length : float
+        The bone's length, world units.
+    start : int
+        The first segment to search.
+
+    Returns
+    -------
+    (point, segment index, reached)
+        As :func:`step_along`.
+    """
+    p, k, ok = step_along(path, origin, length, start)
+    start = max(0, min(int(start), len(path) - 1))
+    if len(path) - start < 2:
+        return p, k, ok
+    s = arc_length(path[start:])
+    window = np.flatnonzero(s <= FOLD_SLACK * length) + start
+    if ok and k + 1 <= window[-1]:
+        return p, k, ok
+    d = np.linalg.norm(path[window] - origin, axis=1)
+    j = int(window[np.argmax(d)])
+    if float(d.max()) < FOLD_REACH * length:
+        return p, k, ok
+    return path[j].copy(), max(j - 1, start), True
 
 
 def _bend(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -810,8 +1018,10 @@ def _arm_joints(
     neck: np.ndarray,
     L: dict[str, float],
     line_occ: Callable[[np.ndarray, np.ndarray, float], float] | None = None,
+    step_joint: Callable[..., tuple[np.ndarray, int, bool]] = step_along,
 ) -> dict:
-    """Shoulder, elbow and wrist of one arm; ``part`` is its path beyond the trunk.
+    """Shoulder, elbow and wrist of one arm; ``part`` is its path beyond the trunk;
+    ``step_joint`` places the elbow (:func:`step_along`, or :func:`_step_folded`).
 
     The shoulder lies level with the neck (API.md), ``neck_shoulder`` from it along the
     lateral line ``sign * lat``; elbow and wrist are stepped along the arm's own path
@@ -824,7 +1034,7 @@ def _arm_joints(
     sh = neck + sign * L["neck_shoulder"] * lat
     k = _nearest(part, sh)
     path = np.concatenate([[sh], part[k + 1 :]]) if k + 1 < len(part) else np.stack([sh, part[-1]])
-    el, k, ok2 = step_along(path, sh, L["shoulder_elbow"])
+    el, k, ok2 = step_joint(path, sh, L["shoulder_elbow"])
     # A joint found on segment k (points k, k + 1) steps on from point k + 1: point k lies
     # behind it (a path jumping from the shoulder to a hand beside the hip has its
     # shoulder end a full upper arm away from the elbow).

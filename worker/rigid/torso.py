@@ -101,3 +101,75 @@ def torso_point(
         near = np.arange(len(pts))
     i = int(near[np.argmin(np.linalg.norm(pts[near] - centre, axis=1))])
     return pts[i].copy(), i
+
+
+def surface_distance(
+    occupancy: np.ndarray, origin: np.ndarray, voxel_size: float, points: np.ndarray
+) -> np.ndarray:
+    """Distance ``(N,)`` (world) from each point to the nearest boundary voxel of the volume.
+
+    On curve-skeleton points this is the local thickness (the inscribed radius): about
+    0.06 H in the trunk, 0.03 H in the head, 0.01-0.02 H in hands and feet. Boundary voxels
+    are the occupied ones with an empty 6-neighbour (the grid's own faces count as empty);
+    one k-d tree of them answers every point, far cheaper than a distance transform of the
+    whole grid.
+    """
+    occ = np.asarray(occupancy, dtype=bool)
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    pad = np.pad(occ, 1)
+    inner = (
+        pad[2:, 1:-1, 1:-1]
+        & pad[:-2, 1:-1, 1:-1]
+        & pad[1:-1, 2:, 1:-1]
+        & pad[1:-1, :-2, 1:-1]
+        & pad[1:-1, 1:-1, 2:]
+        & pad[1:-1, 1:-1, :-2]
+    )
+    iz, iy, ix = np.nonzero(occ & ~inner)
+    if len(ix) == 0 or len(pts) == 0:
+        return np.zeros(len(pts))
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(np.column_stack([ix, iy, iz]).astype(np.float64))
+    d, _ = tree.query((pts - np.asarray(origin, dtype=np.float64)) / voxel_size, k=1)
+    return np.asarray(d, dtype=np.float64) * float(voxel_size)
+
+
+#: Skeleton points at least this share of the thickest one's thickness make up the trunk
+#: core (:func:`trunk_axis`): the trunk is ~0.06 H thick, a thigh's top 0.045 H, a head
+#: 0.03 H (dev frames of both body families: the core's axis is within 22 deg of the true
+#: torso-to-neck line in every pose, upright, crawling, rolling or upside down).
+TRUNK_CORE_SHARE = 0.6
+
+
+def trunk_axis(points: np.ndarray, thickness: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centre ``(3,)`` and unit long axis ``(3,)`` (sign arbitrary) of the trunk.
+
+    The trunk is the thickest part of a body whatever its pose: the principal axis of the
+    skeleton points whose ``thickness`` (:func:`surface_distance`) is at least
+    :data:`TRUNK_CORE_SHARE` of the largest is the trunk's line, pelvis to chest or back.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Curve-skeleton points, world units.
+    thickness : (N,) float
+        Their distance to the volume's surface, world units.
+
+    Returns
+    -------
+    centre, axis : (3,) float
+        The core's centroid (world) and its principal direction; a zero axis when the core
+        has fewer than three points.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    th = np.asarray(thickness, dtype=np.float64)
+    if len(pts) == 0:
+        return np.zeros(3), np.zeros(3)
+    core = pts[th >= TRUNK_CORE_SHARE * th.max()]
+    centre = core.mean(axis=0)
+    if len(core) < 3:
+        return centre, np.zeros(3)
+    c = core - centre
+    _, v = np.linalg.eigh(c.T @ c)
+    return centre, v[:, 2].copy()

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hullskel.worker.rigid.limbs import (
     MAX_TORTUOSITY,
     _Linker,
     arc_length,
     cut_at_junction,
+    geodesic_from,
     resample_polylines,
     segment_skeleton,
+    skeleton_tips,
 )
 from hullskel.worker.rigid.linking import neighbours
 from hullskel.worker.synthetic.body import posed_body
@@ -148,3 +151,61 @@ def test_a_hand_raised_above_the_head_is_not_the_spines_end():
         for arm in seg.arms
     ]
     assert len(hands) == 2 and max(hands) < 30
+
+
+def test_tips_and_geodesics_do_not_depend_on_up():
+    """The extremities are the points farthest along the skeleton from the trunk in their
+    neighbourhood: the head, both wrists and both ankles, whichever way the body lies; the
+    arc length from the head to an ankle runs down the spine and the leg."""
+    j = posed_body("a_pose").joints
+    pts = resample_polylines(bone_polylines(j), 15.0)
+    nbrs = neighbours(pts, 120.0)
+    root = int(np.argmin(np.linalg.norm(pts - j["torso"], axis=1)))
+    arc, pred = geodesic_from(pts, nbrs, 15.0, root)
+    assert arc[root] == 0.0 and pred[root] == -1
+    tips = skeleton_tips(pts, arc, 45.0, 90.0)
+    ends = ("head", "left_wrist", "right_wrist", "left_ankle", "right_ankle")
+    assert len(tips) == 5
+    for name in ends:
+        assert min(np.linalg.norm(pts[tips] - j[name], axis=1)) < 20, name
+    head = int(np.argmin(np.linalg.norm(pts - j["head"], axis=1)))
+    ankle = int(np.argmin(np.linalg.norm(pts - j["left_ankle"], axis=1)))
+    arc_h, _ = geodesic_from(pts, nbrs, 15.0, head)
+    chain = sum(
+        np.linalg.norm(j[b] - j[a])
+        for a, b in [
+            ("head", "neck"),
+            ("neck", "torso"),
+            ("torso", "left_hip"),
+            ("left_hip", "left_knee"),
+            ("left_knee", "left_ankle"),
+        ]
+    )
+    assert arc_h[ankle] == pytest.approx(chain, rel=0.03)
+
+
+def test_given_starts_override_the_lowest_and_highest_points():
+    """A rig whose up (+x) lies across the body (the body lies on its side): with the head
+    and the feet named, the spine and legs are linked from them, not from the lowest and
+    highest points along that up (one arm's hand and the other's)."""
+    j = posed_body("a_pose").joints
+    pts = resample_polylines(bone_polylines(j), 15.0)
+    torso = int(np.argmin(np.linalg.norm(pts - j["torso"], axis=1)))
+    idx = {n: int(np.argmin(np.linalg.norm(pts - j[n], axis=1))) for n in j}
+    side_up = np.array([1.0, 0, 0])  # the rig's up across the body: lowest points are one side's
+    plain = segment_skeleton(pts, torso, side_up, 1750.0, 15.0)
+    assert plain.spine is None or np.linalg.norm(plain.spine.path[-1] - j["head"]) > 200
+    seg = segment_skeleton(
+        pts,
+        torso,
+        side_up,
+        1750.0,
+        15.0,
+        starts={"legs": [idx["left_ankle"], idx["right_ankle"]], "spine": [idx["head"]]},
+    )
+    assert np.linalg.norm(seg.spine.path[-1] - j["head"]) < 20
+    ends = sorted(
+        min(np.linalg.norm(leg.path[-1] - j[a]) for leg in seg.legs)
+        for a in ("left_ankle", "right_ankle")
+    )
+    assert ends[1] < 20

@@ -390,3 +390,81 @@ def test_real_capture_lateral_line_from_chest_and_upper_arms():
     swap = np.mean([dist(a, b) + dist(b, a) for a, b in pairs]) / 2
     assert same < 0.5 * swap, (same, swap)
     assert same < 150.0
+
+
+@pytest.mark.parametrize("up", [[0, 1.0, 0], [1.0, 0, 0], [0, 0, -1.0]])
+def test_a_body_that_is_not_upright_is_labelled_from_its_shape(up):
+    """An upright body seen by a rig whose up is not the body's (lying on its back, on its
+    side, upside down): the trunk's own axis replaces up, the head is the thick tip, the
+    legs the chains farthest from it. The old rule (legs = the lowest chains along up, head
+    = the highest) took an arm or the head for a leg here (MPJPE 360-850 mm)."""
+    body = posed_body("walk")
+    occ, origin = voxelize_body(body, 20.0)
+    r = rigid_skeleton(
+        bone_polylines(body.joints),
+        _Hull(occ, origin, 20.0),
+        np.array(up),
+        {"subject": {"segment_lengths": body.subject.segment_lengths()}},
+    )
+    _check(r)
+    e = mpjpe(r.joints, body.joints)
+    assert np.mean(list(e.values())) < 60.0, e
+    assert max(e.values()) < 150.0, e
+    assert left_right_ok(r.joints, body.joints)
+    assert any("not upright" in w for w in r.warnings), r.warnings
+
+
+def test_upright_body_keeps_the_rigs_up():
+    """The same body and skeleton with the rig's up along the body: no change of frame."""
+    body = posed_body("walk")
+    occ, origin = voxelize_body(body, 20.0)
+    r = rigid_skeleton(bone_polylines(body.joints), _Hull(occ, origin, 20.0), [0, 0, 1.0])
+    assert not any("not upright" in w for w in r.warnings), r.warnings
+
+
+def _clip_frame(clip, k=0.5):
+    from hullskel.worker.synthetic.mocap import clip_frames
+
+    try:
+        fr = clip_frames(clip, "deepmimic")
+    except FileNotFoundError:
+        pytest.skip(f"DeepMimic clip {clip!r} absent")
+    return fr[int(k * (len(fr) - 1))]
+
+
+@pytest.mark.parametrize("clip", ["crawl", "cartwheel"])
+def test_pinned_crawl_and_cartwheel_curve_skeleton(clip, skeleton_at_128):
+    """Bench dev frames (7 clean views, curve skeleton at 128): crawling on the floor (the
+    volume is 0.3 statures tall, which the old stage took for the stature) and a cartwheel
+    (hands on the floor, feet in the air: the arms were taken for legs). Old: 526 mm and
+    1007 mm MPJPE; now 78 and 40 mm, left/right right, the stature within 10 %."""
+    cap, hull, polylines = skeleton_at_128(_clip_frame(clip), 7, None, 4)
+    r = rigid_skeleton(polylines, hull, cap.rig.up, {})
+    _check(r)
+    e = mpjpe(r.joints, cap.joints)
+    assert np.mean(list(e.values())) < 110.0, e
+    assert e["head"] < 60.0 and e["torso"] < 100.0
+    assert left_right_ok(r.joints, cap.joints)
+    H = cap.truth["segment_lengths"]["hip_knee"] / 0.245
+    assert abs(r.height / H - 1.0) < 0.12, (r.height, H)
+
+
+def test_a_folded_knee_is_found_at_the_fold():
+    """A kneeling leg: thigh 400 mm forward, shank ~400 mm back under it. With a thigh
+    length longer than the path shows (its corner rounded off, or a given length), no
+    path point is 430 mm from the hip, so plain stepping runs to the foot (crawl frames
+    with the true lengths: knees 470 mm off); the fold is the knee."""
+    from hullskel.worker.rigid.skeleton import _step_folded, step_along
+
+    hip = np.zeros(3)
+    thigh = np.linspace([0.0, 0, 0], [400.0, 0, 0], 41)
+    shank = np.linspace([400.0, 0, 0], [60.0, 0, -200.0], 41)[1:]
+    path = np.concatenate([thigh, shank])
+    plain, _, ok = step_along(path, hip, 430.0)
+    assert not ok and np.linalg.norm(plain - path[-1]) < 1e-9  # the premise: the foot
+    knee, k, ok = _step_folded(path, hip, 430.0)
+    assert ok and np.linalg.norm(knee - [400.0, 0, 0]) < 1e-6
+    assert k == 39  # the ankle is stepped for from the knee on
+    # an extended leg: the first point at the length, as step_along
+    straight = np.linspace([0.0, 0, 0], [0.0, 0, -900.0], 91)
+    assert np.allclose(_step_folded(straight, hip, 430.0)[0], [0, 0, -430.0])

@@ -6,7 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from hullskel.worker.rigid.torso import box_density, centre_of_gravity, torso_point
+from hullskel.worker.rigid.torso import (
+    box_density,
+    centre_of_gravity,
+    surface_distance,
+    torso_point,
+    trunk_axis,
+)
 from hullskel.worker.synthetic.body import posed_body
 from hullskel.worker.synthetic.render import voxelize_body
 
@@ -68,3 +74,36 @@ def test_torso_on_the_trunk_even_when_the_cog_leaves_the_body(pose):
     assert np.linalg.norm(p - j["torso"]) < 0.15 * 1750
     for far in ("left_knee", "right_knee", "left_elbow", "right_elbow"):
         assert np.linalg.norm(p - j["torso"]) < np.linalg.norm(p - j[far])
+
+
+def test_surface_distance_is_the_inscribed_radius():
+    """Inside a 21-voxel cube the distance to the nearest boundary voxel is the distance
+    to the nearest face less half a voxel (boundary voxel centres lie half a voxel in);
+    the grid's own faces count as outside."""
+    occ = np.zeros((25, 25, 25), bool)
+    occ[2:23, 2:23, 2:23] = True
+    pts = np.array([[12.0, 12.0, 12.0], [12.0, 12.0, 5.0], [4.0, 12.0, 12.0]]) * 2.0
+    d = surface_distance(occ, np.zeros(3), 2.0, pts)
+    assert d == pytest.approx([2.0 * 10, 2.0 * 3, 2.0 * 2])
+    full = np.ones((5, 5, 5), bool)
+    assert surface_distance(full, np.zeros(3), 1.0, [[2.0, 2.0, 2.0]])[0] == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("axis", [[0, 0, 1.0], [1.0, 0, 0], [0.6, 0.8, 0]])
+def test_trunk_axis_follows_the_thickest_part_of_a_body(axis):
+    """The trunk is the thickest part: its axis comes out of the skeleton's thickest
+    points whichever way the body lies (a body turned so that its head-to-pelvis line
+    is ``axis``), not from the limbs."""
+    body = posed_body("t_pose")
+    axis = np.asarray(axis) / np.linalg.norm(axis)
+    # rotate z onto axis
+    v = np.cross([0, 0, 1.0], axis)
+    c = float(axis[2])
+    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    R = np.eye(3) + K + K @ K / (1 + c) if c > -0.999 else np.diag([1.0, -1, -1])
+    occ, origin = voxelize_body(body, 20.0)
+    pts = _bone_points(body.joints)
+    th = surface_distance(occ, origin, 20.0, pts)
+    centre, a = trunk_axis((R @ pts.T).T, th)
+    assert abs(float(a @ axis)) > 0.95
+    assert np.linalg.norm(centre - R @ body.joints["torso"]) < 250.0
