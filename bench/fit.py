@@ -4,6 +4,8 @@
     nice -n 10 .venv/bin/python bench/fit.py --frames 8 --mode analytic
     nice -n 10 .venv/bin/python bench/fit.py --profile       # cProfile of the new mode
     nice -n 10 .venv/bin/python bench/fit.py --mode lengths  # fixed lengths vs the pipeline's
+    cp -r worker/rigid/fit /tmp/fit_before   # ... edit the fit, then, same run, interleaved:
+    nice -n 10 .venv/bin/python bench/fit.py --frames 24 --mode analytic --against /tmp/fit_before
 
 Every frame is a distinct synthetic capture (``make_capture``: parametric and mocap poses,
 random subjects, seeds and yaws, 7 cameras 640x480); the rigid stage runs once per frame
@@ -15,7 +17,9 @@ the truth, and the new/old ratio of the medians. ``--mode fd`` is the old path (
 finite-difference Jacobian, every hypothesis fitted fully); ``analytic`` the new one, the
 pipeline's own call. ``--mode lengths`` runs ``fixed`` (the analytic fit with the segment
 lengths held at the anthropometric priors and the raw silhouettes, the fit before #17)
-against ``analytic``.
+against ``analytic``. ``--against DIR`` adds mode ``before``: the pipeline's call of the
+fit package copied to ``DIR`` (another version, e.g. before a change), interleaved with
+the others frame by frame, so that a before/after ratio on a loaded machine is fair.
 """
 
 from __future__ import annotations
@@ -69,6 +73,31 @@ def fit_inputs(n: int, seed0: int = 100) -> list[tuple]:
     return out
 
 
+def load_fit_copy(path: str):
+    """``fit_body`` of a copy of the fit package at ``path``, loaded beside the working
+    tree's (its modules import each other by their package name, so the copy is imported
+    under that name first and then set aside)."""
+    import importlib.util
+
+    import hullskel.worker.rigid  # noqa: F401
+
+    name = "hullskel.worker.rigid.fit"
+    saved = {k: v for k, v in sys.modules.items() if k == name or k.startswith(name + ".")}
+    for k in saved:
+        del sys.modules[k]
+    spec = importlib.util.spec_from_file_location(
+        name, str(Path(path) / "__init__.py"), submodule_search_locations=[str(path)]
+    )
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    fit = mod.fit_body
+    for k in [k for k in sys.modules if k == name or k.startswith(name + ".")]:
+        del sys.modules[k]
+    sys.modules.update(saved)
+    return fit
+
+
 def mpjpe(a: dict, b: dict) -> float:
     return float(
         np.mean([np.linalg.norm(np.asarray(a[k]) - np.asarray(b[k])) for k in JOINT_NAMES])
@@ -83,7 +112,11 @@ def main() -> None:
     )
     ap.add_argument("--profile", action="store_true", help="cProfile the new mode")
     ap.add_argument("--verbose", action="store_true", help="one line per frame")
+    ap.add_argument(
+        "--against", metavar="DIR", help="a copy of worker/rigid/fit to compare with (before)"
+    )
     args = ap.parse_args()
+    before = load_fit_copy(args.against) if args.against else None
     from hullskel.worker.rigid.fit import fit_body
 
     t0 = time.perf_counter()
@@ -92,17 +125,24 @@ def main() -> None:
     modes = {"both": ("fd", "analytic"), "lengths": ("fixed", "analytic")}.get(
         args.mode, (args.mode,)
     )
+    if before is not None:
+        modes = ("before", *modes)
 
     def mode_kw(m: str) -> dict:
         """fit_body keywords of a mode over the pipeline's own."""
         if m == "fixed":
             return {"jacobian": "analytic", "free_lengths": False, "fill_holes": 0}
+        if m == "before":
+            return {}
         return {"jacobian": m}
+
+    def fit_of(m: str):
+        return before if m == "before" else fit_body
 
     # warm the compiled kernels on a frame outside the measured set
     warm = fit_inputs(1, seed0=99)
     for m in modes:
-        fit_body(*warm[0][2]["args"], **{**warm[0][2]["kw"], **mode_kw(m)})
+        fit_of(m)(*warm[0][2]["args"], **{**warm[0][2]["kw"], **mode_kw(m)})
     stats: dict[str, dict[str, list]] = {
         m: {"ms": [], "it": [], "err": [], "hyp": []} for m in modes
     }
@@ -111,13 +151,14 @@ def main() -> None:
         import cProfile
 
         prof = cProfile.Profile()
-    for name, cap, call in frames:
-        for m in modes:
+    for i, (name, cap, call) in enumerate(frames):
+        # alternate the order too: the one run second finds the caches warmer
+        for m in modes if i % 2 == 0 else modes[::-1]:
             on = prof is not None and m == modes[-1]
             if on:
                 prof.enable()
             t = time.perf_counter()
-            f = fit_body(*call["args"], **{**call["kw"], **mode_kw(m)})
+            f = fit_of(m)(*call["args"], **{**call["kw"], **mode_kw(m)})
             ms = (time.perf_counter() - t) * 1e3
             if on:
                 prof.disable()

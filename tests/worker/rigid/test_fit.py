@@ -393,3 +393,163 @@ def test_the_pipeline_fits_lengths_unless_the_subject_gives_them():
     assert max(per_h) > 1.01 * min(per_h), per_h
     measured = lengths_from_joints({k: np.asarray(v) for k, v in free["joints"].items()})
     assert measured == pytest.approx(free["fit"]["lengths"], rel=1e-3)
+
+
+# --------------------------------------------------------------------------- fast kernels
+# (#14: each fast path of the fit held equal to its slow twin)
+
+
+@pytest.mark.parametrize("n_params", [N_PARAMS, N_PARAMS_FREE])
+def test_the_fused_normal_equations_match_those_of_the_materialised_jacobian(walk, n_params):
+    """``normal_equations`` (the Jacobian's rows added to J^T W J as they are made, all
+    views in one call) against ``solve._normal_equations`` of ``residuals_and_jacobian``'s
+    Jacobian with ``solve._huber``'s weights, per-view kernels and all views packed."""
+    from hullskel.worker.rigid.fit.jacobian import normal_equations, residuals_and_jacobian
+    from hullskel.worker.rigid.fit.solve import HUBER_PX, _huber, _normal_equations
+
+    model = BodyModel(walk.joints, lengths_from_joints(walk.joints), 1750.0, walk.rig.up)
+    rng = np.random.default_rng(7)
+    for scale in (0.25, 0.5):
+        views = make_views(walk.rig, walk.silhouettes, scale)
+        assert views.packed is not None
+        for _ in range(2):
+            theta = rng.normal(0.0, 0.15, n_params)
+            theta[:3] = rng.normal(0.0, 20.0, 3)
+            r, J, n_img = residuals_and_jacobian(model, list(views), theta)
+            _, w = _huber(r, n_img)
+            assert np.any(w < 1.0)  # some residuals beyond the Huber threshold
+            A, g = _normal_equations(np.ascontiguousarray(J), w, r)
+            for vs in (views, list(views)):  # packed, and one kernel call per view
+                r2, A2, g2, n2 = normal_equations(model, vs, theta, HUBER_PX)
+                assert n2 == n_img
+                np.testing.assert_array_equal(r2, r)
+                np.testing.assert_allclose(A2, A, rtol=1e-10, atol=1e-9 * np.abs(A).max())
+                np.testing.assert_allclose(g2, g, rtol=1e-10, atol=1e-9 * np.abs(g).max())
+
+
+def test_the_packed_image_residuals_match_the_per_view_ones(walk):
+    """All views in one kernel call (``make_views``' ``ViewList``) against one call per
+    view (a plain list), trial rows and finite-difference rows (which reuse row 0's work
+    for the capsules they leave)."""
+    from hullskel.worker.rigid.fit.energy import image_residuals
+
+    model = BodyModel(walk.joints, lengths_from_joints(walk.joints), 1750.0, walk.rig.up)
+    rng = np.random.default_rng(8)
+    theta = rng.normal(0.0, 0.2, (3, N_PARAMS))
+    fd = np.vstack([theta[:1], theta[:1] + np.diag(FD_STEP)])
+    for scale in (0.25, 0.5):
+        views = make_views(walk.rig, walk.silhouettes, scale)
+        for th in (theta, fd):
+            pose = model.pose(th)
+            a, na = image_residuals(model, views, pose)
+            b, nb = image_residuals(model, list(views), pose)
+            assert na == nb
+            np.testing.assert_array_equal(a, b)
+
+
+def test_the_windowed_outside_distance_is_the_whole_images_inside_and_a_bound_beyond(walk):
+    """``dt_out`` in a window around the silhouette: inside the window the lookup is the
+    whole image's transform; beyond it an upper bound that grows away from it, whose
+    compiled gradient matches central differences."""
+    import cv2
+    from hullskel.worker.rigid.fit.energy import _lookup1, bilinear, level_masks, lookup_out
+    from hullskel.worker.rigid.fit.jacobian import _lookup_grad
+
+    rng = np.random.default_rng(9)
+    for scale in (0.25, 0.5):
+        views = make_views(walk.rig, walk.silhouettes, scale)
+        masks = level_masks(walk.silhouettes, scale)
+        for v, cam in zip(views, walk.rig.cameras, strict=True):
+            full = cv2.distanceTransform(
+                1 - masks[cam.name].view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE
+            )
+            x0, y0, W, H = v.win()
+            h, w = v.dt_out.shape
+            assert (W, H) == (full.shape[1], full.shape[0])
+            assert w < W  # a window, not the image
+            pts = np.column_stack([rng.uniform(-20, W + 20, 4000), rng.uniform(-20, H + 20, 4000)])
+            got, whole = lookup_out(v, pts), bilinear(full, pts)
+            inside = (
+                (pts[:, 0] >= x0) & (pts[:, 0] <= x0 + w - 1.001)
+                & (pts[:, 1] >= y0) & (pts[:, 1] <= y0 + h - 1.001)
+            )  # fmt: skip
+            assert inside.mean() > 0.2 and (~inside).mean() > 0.2
+            np.testing.assert_allclose(got[inside], whole[inside], rtol=0, atol=1e-3)
+            assert np.all(got[~inside] >= whole[~inside] - 1e-3)
+            win = v.win()
+            for p in pts[::97]:
+                val, gx, gy = _lookup_grad(v.dt_out, win, p[0], p[1])
+                assert val == pytest.approx(_lookup1(v.dt_out, win, p[0], p[1]), abs=1e-9)
+                e = 1e-4
+
+                def at(x, y, dt=v.dt_out, win=win):
+                    return _lookup1(dt, win, x, y)
+
+                fx = (at(p[0] + e, p[1]) - at(p[0] - e, p[1])) / (2 * e)
+                fy = (at(p[0], p[1] + e) - at(p[0], p[1] - e)) / (2 * e)
+                # off the seams (bilinear cell edges, the window's edge): the two agree
+                if abs(p[0] - round(p[0])) > 2 * e and abs(p[1] - round(p[1])) > 2 * e:
+                    assert gx == pytest.approx(fx, abs=1e-4) and gy == pytest.approx(fy, abs=1e-4)
+
+
+def test_the_shared_halving_and_the_boxed_hole_fill_change_no_mask(walk):
+    """``level_masks`` with the half-resolution means shared between the levels, and the
+    hole fill done in the silhouette's box, against each level made on its own and the
+    carve's fill of the whole level image."""
+    import cv2
+    from hullskel.worker.hull.carve import fill_silhouette_holes
+    from hullskel.worker.rigid.fit.energy import level_masks
+
+    sils = {}
+    rng = np.random.default_rng(10)
+    for name, s in walk.silhouettes.items():  # punch holes of a few sizes into the body
+        s = np.asarray(s, bool).copy()
+        ys, xs = np.nonzero(s)
+        top = ys.min()
+        for k in range(8):
+            # two near the top of the box (the head), where a box cut short would miss them
+            i = rng.choice(np.flatnonzero(ys < top + 12)) if k < 2 else rng.integers(len(ys))
+            r = 2 + 2 * (k % 6)
+            s[max(ys[i] - r, 0) : ys[i] + r, max(xs[i] - r, 0) : xs[i] + r] = False
+        sils[name] = s
+    filled = 0
+    for fill in (0, 200, None):
+        halves: dict = {}
+        for scale, sil_set in ((0.25, walk.silhouettes), (0.25, sils), (0.5, sils)):
+            # (the same dict first with other silhouettes: a kept halving is not reused)
+            shared = level_masks(sil_set, scale, fill, halves)
+            for name, s in sil_set.items():
+                s = np.asarray(s, bool)
+                m8 = s.view(np.uint8) * np.uint8(255)
+                for _ in range(int(round(-np.log2(scale)))):
+                    half = (m8.shape[1] // 2, m8.shape[0] // 2)
+                    m8 = cv2.resize(m8, half, interpolation=cv2.INTER_AREA)
+                want = m8 > 127
+                if fill != 0:
+                    area = 0.0013 * s.size if fill is None else float(fill)
+                    holed, want = (
+                        want,
+                        fill_silhouette_holes(want, max(int(area * scale * scale), 1)),
+                    )
+                    filled += int(np.count_nonzero(want & ~holed))
+                np.testing.assert_array_equal(shared[name], want)
+        assert len(halves) == len(sils)
+    assert filled > 100  # the fills did fill holes
+
+
+def test_the_compiled_costs_and_damped_steps_match_their_numpy_twins():
+    from hullskel.worker.rigid.fit.solve import _costs_numpy, _damped_steps
+
+    rng = np.random.default_rng(11)
+    R = rng.normal(0.0, 4.0, (3, 500))
+    np.testing.assert_allclose(_costs(R, 480), _costs_numpy(R, 480), rtol=1e-12)
+    J = rng.normal(0.0, 1.0, (300, 27)) * (rng.random((300, 27)) < 0.3)
+    A, g = J.T @ J, J.T @ rng.normal(0.0, 1.0, 300)
+    lams = (1e-3, 0.1, 10.0)
+    D = np.diag(np.diag(A) + 1e-9)
+    want = np.array([-np.linalg.solve(A + lm * D, g) for lm in lams])
+    np.testing.assert_allclose(_damped_steps(A, g, lams), want, rtol=1e-8, atol=1e-10)
+    # a matrix that is not positive definite takes the LAPACK solve
+    A2 = A - 2.0 * np.eye(27) * np.abs(A).max()
+    want2 = -np.linalg.solve(A2 + 1e-3 * np.diag(np.diag(A2) + 1e-9), g)
+    np.testing.assert_allclose(_damped_steps(A2, g, (1e-3,))[0], want2, rtol=1e-8)

@@ -5,7 +5,8 @@ For each camera at one pyramid level (:class:`View`):
 - ``E_out``: the projected outline of every capsule (both sides at four stations along
   the axis, and the two end caps) looked up in the distance transform of the silhouette's
   background (``cv2.distanceTransform``: 0 inside the silhouette, the distance to it
-  outside), bilinearly so that it has a gradient;
+  outside; computed in a window around the silhouette, :data:`DT_MARGIN_PX`), bilinearly
+  so that it has a gradient;
 - ``E_cover``: silhouette pixels (an even subsample of the contour and of the interior) and
   their distance to the nearest projected capsule (closed form: distance to the projected
   axis segment less the projected radius, clipped at 0).
@@ -26,7 +27,18 @@ from numba import njit
 
 #: Outline stations along each capsule's axis (both sides at each) plus the two caps.
 STATIONS = np.array([0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0])
-#: Silhouette samples per camera (contour, interior) at a level.
+#: ``dt_out`` is computed in a window of the silhouette's box grown by this many
+#: full-resolution px on each side (and as wide and high in every view of a level, so the
+#: views stack), exact there; outside it, the lookup adds the distance to the window to
+#: the value at its nearest window point (:func:`lookup_out`: an upper bound, with a
+#: gradient towards the silhouette). The model's outline is that far out only in a
+#: hypothesis far off, where the Huber loss is linear anyway. The distance transforms of
+#: whole images were ~55 % of the views' making (~10 ms a frame, after the solver the
+#: largest item); the windows are as high as the images at the usual framing, so this
+#: saved ~25 % of it.
+DT_MARGIN_PX = 48.0
+#: Silhouette samples per camera (contour, interior) at a level (the default of
+#: :func:`make_views`; ``solve.COARSE_SAMPLES`` on the coarse level).
 N_CONTOUR, N_INTERIOR = 110, 40
 
 
@@ -40,13 +52,27 @@ class View:
     t: np.ndarray
     f: float
     scale: float
-    dt_out: np.ndarray  # float32 (h, w) level px: distance to the silhouette
+    dt_out: np.ndarray  # float32 (h, w) level px: distance to the silhouette, in `window`
     dt_in: np.ndarray  # float32 (h, w) level px: distance to the background
     samples: np.ndarray  # (S, 2) level px (x, y) of silhouette pixels
+    #: ``(x0, y0, W, H)`` level px: ``dt_out`` covers the image from ``(x0, y0)`` on, the
+    #: level's image is ``W`` x ``H`` (see :func:`lookup_out`); None: ``dt_out`` is the
+    #: whole image.
+    window: np.ndarray | None = None
+
+    def win(self) -> np.ndarray:
+        """``window`` as a float array (the whole image where it is None)."""
+        if self.window is not None:
+            return np.asarray(self.window, dtype=np.float64)
+        h, w = self.dt_out.shape
+        return np.array([0.0, 0.0, w, h])
 
 
 def level_masks(
-    silhouettes: dict[str, np.ndarray], scale: float, fill_holes: int | None = 0
+    silhouettes: dict[str, np.ndarray],
+    scale: float,
+    fill_holes: int | None = 0,
+    halves: dict | None = None,
 ) -> dict[str, np.ndarray]:
     """The silhouettes (bool, full resolution) resampled to ``scale``.
 
@@ -54,7 +80,9 @@ def level_masks(
     the silhouette are filled, as the carve fills them (``params.fill_holes``; None: the
     carve's default share of the image, ``hullskel.worker.hull.carve.HOLE_FRACTION``; 0:
     none); done at the level's resolution, where it costs a quarter or less of the full
-    image's."""
+    image's. ``halves``: a dict that keeps each silhouette's half-resolution area means
+    (uint8), which the 1/2 level and the first halving of the 1/4 level share: pass the
+    same dict for both levels of one frame (the masks are the same as without)."""
     from hullskel.worker.hull.carve import HOLE_FRACTION, fill_silhouette_holes
 
     out = {}
@@ -63,18 +91,90 @@ def level_masks(
         if scale != 1.0:
             w = max(int(round(m.shape[1] * scale)), 8)
             h = max(int(round(m.shape[0] * scale)), 8)
-            m = m.view(np.uint8) * np.uint8(255)
             if scale == 0.25 and m.shape[1] == 4 * w and m.shape[0] == 4 * h:
                 # two halvings: OpenCV's area resize has a fast path for halving only
                 # (~10x faster than one quartering); the means of the 2x2 means are the
                 # 4x4 means, up to the uint8 rounding between them
-                m = cv2.resize(m, (2 * w, 2 * h), interpolation=cv2.INTER_AREA)
-            m = cv2.resize(m, (w, h), interpolation=cv2.INTER_AREA) > 127
+                m = _half_means(m, name, halves)
+            elif scale == 0.5 and m.shape[1] == 2 * w and m.shape[0] == 2 * h:
+                m = _half_means(m, name, halves)
+            else:
+                m = m.view(np.uint8) * np.uint8(255)
+            if m.shape != (h, w):
+                m = cv2.resize(m, (w, h), interpolation=cv2.INTER_AREA)
+            m = m > 127
         if fill_holes != 0 and m.any():
             full = HOLE_FRACTION * sil.size if fill_holes is None else float(fill_holes)
-            m = fill_silhouette_holes(m, max(int(full * scale * scale), 1))
+            # in the silhouette's box grown by a background rim, which every hole lies in
+            # and every background path out of the box crosses (the same fill as the whole
+            # image's, at a fraction of its flood fill)
+            x, y, bw, bh = cv2.boundingRect(m.view(np.uint8))
+            y0, y1 = max(y - 1, 0), min(y + bh + 1, m.shape[0])
+            x0, x1 = max(x - 1, 0), min(x + bw + 1, m.shape[1])
+            m = m.copy()
+            m[y0:y1, x0:x1] = fill_silhouette_holes(
+                m[y0:y1, x0:x1], max(int(full * scale * scale), 1)
+            )
         out[name] = m
     return out
+
+
+def _half_means(m: np.ndarray, name: str, halves: dict | None) -> np.ndarray:
+    """uint8 2x2 area means (0..255) of bool mask ``m``, kept in ``halves`` by ``name``."""
+    if halves is not None and name in halves and halves[name][0] is m:
+        return halves[name][1]
+    half = cv2.resize(
+        m.view(np.uint8) * np.uint8(255),
+        (m.shape[1] // 2, m.shape[0] // 2),
+        interpolation=cv2.INTER_AREA,
+    )
+    if halves is not None:
+        halves[name] = (m, half)
+    return half
+
+
+class ViewList(list):
+    """:func:`make_views`' answer: a list of :class:`View` that also carries them packed
+    for the kernels that take every view in one call (``packed``, see
+    :func:`pack_views`; None: the per-view kernels). One call instead of one per view
+    saves the per-call cost of a compiled kernel's ~17 arguments and the joining of the
+    per-view arrays: ~4 us a view, 3-7 % of an evaluation, ~40 evaluations a frame."""
+
+    packed: tuple | None = None
+
+
+def pack_views(views: list[View]) -> tuple | None:
+    """The views stacked for :func:`_views_kernel` and ``jacobian._views_normal_kernel``:
+    ``(K (V, 3, 3), dist (V, 8), R (V, 3, 3), t (V, 3), f (V,), scale (V,), dt_out
+    (V, h, w) float32, windows (V, 4), samples (V, S, 2) level px, zero-padded, sample
+    counts (V,))``; None where the views' windows or distortion vectors differ in size,
+    or no view. The views' ``dt_out`` become views into the stack (no second copy)."""
+    if not views or len({v.dt_out.shape for v in views}) != 1:
+        return None
+    if {np.asarray(v.dist).shape for v in views} != {(8,)}:
+        return None
+    V = len(views)
+    S = max(len(v.samples) for v in views)
+    samples = np.zeros((V, S, 2))
+    nsm = np.empty(V, np.int64)
+    for i, v in enumerate(views):
+        samples[i, : len(v.samples)] = v.samples
+        nsm[i] = len(v.samples)
+    dts = np.stack([np.asarray(v.dt_out, np.float32) for v in views])
+    for i, v in enumerate(views):
+        v.dt_out = dts[i]
+    return (
+        np.stack([np.asarray(v.K, np.float64) for v in views]),
+        np.stack([np.asarray(v.dist, np.float64) for v in views]),
+        np.stack([np.asarray(v.R, np.float64) for v in views]),
+        np.stack([np.asarray(v.t, np.float64).reshape(3) for v in views]),
+        np.array([v.f for v in views], np.float64),
+        np.array([v.scale for v in views], np.float64),
+        dts,
+        np.stack([v.win() for v in views]),
+        samples,
+        nsm,
+    )
 
 
 def make_views(
@@ -83,27 +183,44 @@ def make_views(
     scale: float,
     inner: bool = True,
     fill_holes: int | None = 0,
+    n_samples: tuple[int, int] = (N_CONTOUR, N_INTERIOR),
+    halves: dict | None = None,
 ) -> list[View]:
     """Views of every camera that has a silhouette, at ``scale`` (0.25, 0.5, 1).
     ``inner``: also the distance transform inside the silhouette (``dt_in``, only the
     radius estimate reads it; without, a 1x1 zero). ``fill_holes``: as
-    :func:`level_masks`."""
-    views = []
+    :func:`level_masks`. ``n_samples``: the silhouette samples (contour, interior) each
+    view's ``E_cover`` takes, evenly spaced (at most; fewer where there are fewer
+    pixels). ``halves``: as :func:`level_masks` (one dict for the levels of a frame).
+    Returns a :class:`ViewList`."""
+    views = ViewList()
     masks = level_masks(
         {c.name: silhouettes[c.name] for c in rig.cameras if c.name in silhouettes},
-        scale, fill_holes,
+        scale, fill_holes, halves,
     )  # fmt: skip
-    for cam in rig.cameras:
-        m = masks.get(cam.name)
-        if m is None or not m.any():
-            continue
+    cams = [c for c in rig.cameras if c.name in masks and masks[c.name].any()]
+    boxes = {c.name: cv2.boundingRect(masks[c.name].view(np.uint8)) for c in cams}
+    # one window size for the level (the views stack): the largest box, grown
+    margin = int(math.ceil(DT_MARGIN_PX * scale))
+    ww = max((b[2] for b in boxes.values()), default=0) + 2 * margin
+    wh = max((b[3] for b in boxes.values()), default=0) + 2 * margin
+    for cam in cams:
+        m = masks[cam.name]
         m8 = m.view(np.uint8)
-        dt_out = cv2.distanceTransform(1 - m8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        H_, W_ = m8.shape
+        x, y, bw, bh = boxes[cam.name]
+        # the window holds the box (so the transform in it is exact: all of the
+        # silhouette is inside), centred on it, inside the image
+        cw, ch = min(ww, W_), min(wh, H_)
+        wx = min(max(x - (cw - bw) // 2, 0), W_ - cw)
+        wy = min(max(y - (ch - bh) // 2, 0), H_ - ch)
+        dt_out = cv2.distanceTransform(
+            1 - m8[wy : wy + ch, wx : wx + cw], cv2.DIST_L2, cv2.DIST_MASK_PRECISE
+        )
         # the silhouette's bounding box grown by one pixel: every pixel of its rim is
         # background, so the distance to the background of any pixel inside is found
         # inside it (the nearest background pixel clamped to the box is as near, and is
         # background): the transform of the crop, pasted into zeros, is the whole image's
-        x, y, bw, bh = cv2.boundingRect(m8)
         x0, y0 = max(x - 1, 0), max(y - 1, 0)
         x1, y1 = min(x + bw + 1, m8.shape[1]), min(y + bh + 1, m8.shape[0])
         crop = m8[y0:y1, x0:x1]
@@ -114,11 +231,11 @@ def make_views(
             dt_in = np.zeros((1, 1), np.float32)
         contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cpts = np.concatenate([c.reshape(-1, 2) for c in contours], axis=0).astype(np.float64)
-        cpts = cpts[np.linspace(0, len(cpts) - 1, min(N_CONTOUR, len(cpts))).astype(int)]
-        iy, ix = np.nonzero(crop)
-        iy, ix = iy + y0, ix + x0
-        pick = np.linspace(0, len(ix) - 1, min(N_INTERIOR, len(ix))).astype(int)
-        ipts = np.column_stack([ix[pick], iy[pick]]).astype(np.float64)
+        cpts = cpts[np.linspace(0, len(cpts) - 1, min(n_samples[0], len(cpts))).astype(int)]
+        # (x, y) in row-major order, as np.nonzero's, at a quarter of its cost
+        nz = cv2.findNonZero(crop).reshape(-1, 2)
+        pick = np.linspace(0, len(nz) - 1, min(n_samples[1], len(nz))).astype(int)
+        ipts = (nz[pick] + np.array([x0, y0])).astype(np.float64)
         views.append(
             View(
                 K=cam.K,
@@ -127,11 +244,13 @@ def make_views(
                 t=cam.t,
                 f=0.5 * float(cam.K[0, 0] + cam.K[1, 1]),
                 scale=float(scale),
-                dt_out=dt_out.astype(np.float32),
-                dt_in=dt_in.astype(np.float32),
+                dt_out=dt_out.astype(np.float32, copy=False),
+                dt_in=dt_in.astype(np.float32, copy=False),
                 samples=np.concatenate([cpts, ipts], axis=0),
+                window=np.array([wx, wy, W_, H_], np.float64),
             )
         )
+    views.packed = pack_views(views)
     return views
 
 
@@ -169,6 +288,19 @@ def bilinear(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
     i10 = img[y0 + 1, x0]
     i11 = img[y0 + 1, x0 + 1]
     return (i00 * (1 - fx) + i01 * fx) * (1 - fy) + (i10 * (1 - fx) + i11 * fx) * fy
+
+
+def lookup_out(v: View, pts: np.ndarray) -> np.ndarray:
+    """``v.dt_out`` at level px ``pts`` (..., 2) (x, y), bilinear: clamped to the image
+    (as :func:`bilinear`), then, outside ``v.window``, the value at the nearest window
+    point plus the distance to it (an upper bound of the distance to the silhouette)."""
+    x0, y0, W, H = v.win()
+    h, w = v.dt_out.shape
+    x = np.clip(pts[..., 0], 0.0, W - 1.001) - x0
+    y = np.clip(pts[..., 1], 0.0, H - 1.001) - y0
+    xq, yq = np.clip(x, 0.0, w - 1.001), np.clip(y, 0.0, h - 1.001)
+    q = np.stack([xq, yq], axis=-1)
+    return bilinear(v.dt_out, q) + np.sqrt((x - xq) ** 2 + (y - yq) ** 2)
 
 
 def projected_capsules(v: View, model: BodyModel, pose: Pose):
@@ -243,11 +375,16 @@ def image_residuals(model: BodyModel, views: list[View], pose: Pose) -> tuple[np
     # limb leaves the other capsules bit for bit): their work is row 0's, copied
     same = np.all(a == a[:1], axis=2) & np.all(b == b[:1], axis=2)
     same[0] = False
+    packed = getattr(views, "packed", None)
+    if packed is not None:  # every view in one call
+        n_out = len(views) * a.shape[1] * (2 * len(STATIONS) + 2)
+        return _views_kernel(*packed, a, b, radii, STATIONS, same), n_out
     outs, covs = [], []
     for v in views:
         o, c = _view_kernel(
-            v.K, v.dist, v.R, v.t, v.f, v.scale, v.dt_out, v.samples, a, b, radii, STATIONS, same
-        )
+            v.K, v.dist, v.R, v.t, v.f, v.scale, v.dt_out, v.win(), v.samples, a, b, radii,
+            STATIONS, same,
+        )  # fmt: skip
         outs.append(o)
         covs.append(c)
     out = np.concatenate(outs, axis=1)
@@ -263,7 +400,7 @@ def image_residuals_numpy(
         ua, ub, ra, rb = projected_capsules(v, model, pose)
         pts = outline_points(ua, ub, ra, rb)
         B = pts.shape[0]
-        outs.append(bilinear(v.dt_out, pts).reshape(B, -1) / v.scale)
+        outs.append(lookup_out(v, pts).reshape(B, -1) / v.scale)
         covs.append(capsule_distance(v.samples, ua, ub, ra, rb) / v.scale)
     out = np.concatenate(outs, axis=1)
     return np.concatenate([out, *covs], axis=1), out.shape[1]
@@ -295,6 +432,19 @@ def _project1(K, dist, R, t, s, x, y, z):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _lookup1(dt, win, x, y):  # pragma: no cover - compiled
+    """:func:`lookup_out` at one point: ``dt`` the window's transform, ``win`` its
+    ``(x0, y0, W, H)``."""
+    x = min(max(x, 0.0), win[2] - 1.001) - win[0]
+    y = min(max(y, 0.0), win[3] - 1.001) - win[1]
+    h, w = dt.shape
+    xq = min(max(x, 0.0), w - 1.001)
+    yq = min(max(y, 0.0), h - 1.001)
+    ex, ey = x - xq, y - yq
+    return _bilinear1(dt, xq, yq) + math.sqrt(ex * ex + ey * ey)
+
+
+@njit(cache=True)
 def _bilinear1(img, x, y):  # pragma: no cover - compiled
     h, w = img.shape
     x = min(max(x, 0.0), w - 1.001)
@@ -308,7 +458,7 @@ def _bilinear1(img, x, y):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _view_kernel(
-    K, dist, R, t, f, s, dt, samples, A, Bc, radii, stations, same
+    K, dist, R, t, f, s, dt, win, samples, A, Bc, radii, stations, same
 ):  # pragma: no cover
     B, nk = A.shape[0], A.shape[1]
     ns = stations.shape[0]
@@ -355,37 +505,84 @@ def _view_kernel(
                 ti = stations[i]
                 cx, cy = ax + ti * dx, ay + ti * dy
                 r = r0 + ti * (r1 - r0)
-                out[b, base + i] = _bilinear1(dt, cx + r * nx, cy + r * ny) / s
-                out[b, base + ns + i] = _bilinear1(dt, cx - r * nx, cy - r * ny) / s
-            out[b, base + 2 * ns] = _bilinear1(dt, ax - r0 * ux, ay - r0 * uy) / s
-            out[b, base + 2 * ns + 1] = _bilinear1(dt, bx + r1 * ux, by + r1 * uy) / s
+                out[b, base + i] = _lookup1(dt, win, cx + r * nx, cy + r * ny) / s
+                out[b, base + ns + i] = _lookup1(dt, win, cx - r * nx, cy - r * ny) / s
+            out[b, base + 2 * ns] = _lookup1(dt, win, ax - r0 * ux, ay - r0 * uy) / s
+            out[b, base + 2 * ns + 1] = _lookup1(dt, win, bx + r1 * ux, by + r1 * uy) / s
+        kb = 0  # the nearest capsule of the sample before: the contour's next is likely near it
         for j in range(nsm):
             px, py = samples[j, 0], samples[j, 1]
+            if not anysame:
+                # the exact skips below, with a near ``best`` from the first capsule tried;
+                # a covered sample is done (its residual is 0 whichever capsule covers it)
+                best = _capsule_d(
+                    px, py, ua[kb, 0], ua[kb, 1], ab[kb, 0], ab[kb, 1], ra[kb], rb[kb]
+                )  # fmt: skip
+                k0 = kb
+                for k in range(nk):
+                    if best <= 0.0:
+                        break
+                    if k == k0:
+                        continue
+                    # exact skip: every point of the capsule is over best away
+                    lim = best + reach[k]
+                    mx, my = px - mid[k, 0], py - mid[k, 1]
+                    if mx * mx + my * my > lim * lim:
+                        continue
+                    d = _capsule_d(px, py, ua[k, 0], ua[k, 1], ab[k, 0], ab[k, 1], ra[k], rb[k])
+                    if d < best:
+                        best = d
+                        kb = k
+                cov[b, j] = (best if best > 0.0 else 0.0) / s
+                continue
             best = 1e30
             for k in range(nk):
                 if same[b, k]:
                     if d0[j, k] < best:
                         best = d0[j, k]
                     continue
-                if not anysame:
-                    # exact skip: every point of the capsule is over best away
-                    lim = best + reach[k]
-                    mx, my = px - mid[k, 0], py - mid[k, 1]
-                    if lim > 0.0 and mx * mx + my * my > lim * lim:
-                        continue
-                qx, qy = px - ua[k, 0], py - ua[k, 1]
-                dx, dy = ab[k, 0], ab[k, 1]
-                den = dx * dx + dy * dy
-                tt = (qx * dx + qy * dy) / den if den > 1e-9 else 0.0
-                tt = min(max(tt, 0.0), 1.0)
-                ex, ey = qx - tt * dx, qy - tt * dy
-                d = math.sqrt(ex * ex + ey * ey) - (ra[k] + tt * (rb[k] - ra[k]))
+                d = _capsule_d(px, py, ua[k, 0], ua[k, 1], ab[k, 0], ab[k, 1], ra[k], rb[k])
                 if b == 0:
                     d0[j, k] = d
                 if d < best:
                     best = d
             cov[b, j] = (best if best > 0.0 else 0.0) / s
     return out, cov
+
+
+@njit(cache=True)
+def _capsule_d(px, py, ax, ay, dx, dy, r0, r1):  # pragma: no cover - compiled
+    """Signed distance (level px, < 0 inside) of point ``(px, py)`` to the projected
+    capsule from ``(ax, ay)`` along ``(dx, dy)`` with radii ``r0`` .. ``r1``."""
+    qx, qy = px - ax, py - ay
+    den = dx * dx + dy * dy
+    tt = (qx * dx + qy * dy) / den if den > 1e-9 else 0.0
+    tt = min(max(tt, 0.0), 1.0)
+    ex, ey = qx - tt * dx, qy - tt * dy
+    return math.sqrt(ex * ex + ey * ey) - (r0 + tt * (r1 - r0))
+
+
+@njit(cache=True)
+def _views_kernel(
+    Ks, dists, Rs, ts, fs, ss, dts, wins, samples, nsm, A, Bc, radii, stations, same
+):  # pragma: no cover - compiled
+    """:func:`_view_kernel` of every view of :func:`pack_views`, into one ``(B, N)``
+    array in :func:`image_residuals`' order (every view's ``E_out``, then every view's
+    ``E_cover``)."""
+    V = Ks.shape[0]
+    B, nk = A.shape[0], A.shape[1]
+    n = nk * (2 * stations.shape[0] + 2)
+    out = np.empty((B, V * n + nsm.sum()))
+    off = V * n
+    for v in range(V):
+        o, c = _view_kernel(
+            Ks[v], dists[v], Rs[v], ts[v], fs[v], ss[v], dts[v], wins[v],
+            samples[v, : nsm[v]], A, Bc, radii, stations, same,
+        )  # fmt: skip
+        out[:, v * n : (v + 1) * n] = o
+        out[:, off : off + nsm[v]] = c
+        off += nsm[v]
+    return out
 
 
 #: Prior weights, px-equivalents: per radian of a joint rotation away from the start, per

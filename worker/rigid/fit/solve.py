@@ -14,10 +14,12 @@ left/right swap, :data:`ALT_MARGIN` for another head or arms-up).
 
 The solver (:func:`levenberg_marquardt`) is iteratively reweighted Gauss-Newton with
 Marquardt damping. Its Jacobian is analytic (``jacobian.py``: the image terms in closed
-form through the projection, one compiled kernel per camera); ``jacobian="fd"`` keeps the
+form through the projection, every camera in one compiled call, the rows summed into the
+normal equations as they are made, never stored); ``jacobian="fd"`` keeps the
 first version's forward finite differences in one batched call (every perturbed parameter
 vector is a row of the batch the model and the energy take) as the naive twin. The damping
-is chosen among the trial steps of :data:`LM_TRIALS`, in one batched call. A solve ends early when an
+is chosen among the trial steps of :data:`LM_TRIALS` (solved by a compiled Cholesky),
+evaluated in one batched call. A solve ends early when an
 accepted step lowers the cost by less than :data:`REL_STOP`; a coarse hypothesis far
 behind the best after :data:`PRUNE_AFTER` iterations is not iterated further.
 """
@@ -34,11 +36,12 @@ from hullskel.worker.joint_set import JOINT_NAMES
 from hullskel.worker.rigid.fit.energy import (
     View,
     bilinear,
+    lookup_out,
     make_views,
     project,
     residuals,
 )
-from hullskel.worker.rigid.fit.jacobian import residuals_and_jacobian
+from hullskel.worker.rigid.fit.jacobian import normal_equations
 from hullskel.worker.rigid.fit.model import (
     CAPSULE_INDEX,
     CAPSULES,
@@ -63,8 +66,10 @@ ALT_MARGIN = 0.25
 FINISH_WITHIN = 1.3
 #: Pruning (``fit_body(prune=True)``): after this many coarse iterations, a hypothesis
 #: this many times the best (ranked) energy is not iterated further on the coarse level
-#: (far above FINISH_WITHIN: ranked that far behind, none was seen to come back).
-PRUNE_AFTER, PRUNE_RATIO = 2, 1.6
+#: (far above FINISH_WITHIN: ranked that far behind, none was seen to come back). After 1
+#: iteration rather than the first version's 2: ~2 fewer coarse iterations a frame (of
+#: ~18), the same joints on the dev split's 88 frames (generator and MakeHuman).
+PRUNE_AFTER, PRUNE_RATIO = 1, 1.6
 #: Relative energy margin a left/right swap needs over the rigid labelling, per unit of
 #: the rigid stage's left/right confidence.
 LR_MARGIN = 0.25
@@ -97,6 +102,11 @@ LM_TRIALS = (0.1, 1.0)
 #: first version's 1e-4, ``REL_STOP_FD``, stays with ``jacobian="fd"``: 3e-3 saves ~4 of
 #: ~18 iterations a frame and moved no frame's MPJPE by over 1.2 mm on 48 bench frames).
 REL_STOP, REL_STOP_FD = 3e-3, 1e-4
+#: Silhouette samples per view (contour, interior) of ``E_cover`` on the coarse level
+#: (the fine level takes ``energy.N_CONTOUR``, ``energy.N_INTERIOR``). Fewer, (60, 20),
+#: saved ~4 % of a fit but reordered hypotheses: the dev split's mocap frames with given
+#: lengths went from 13.9 to 17.9 mm.
+COARSE_SAMPLES = (110, 40)
 
 
 @dataclass
@@ -126,9 +136,88 @@ def _huber(r: np.ndarray, n_img: int) -> tuple[float, np.ndarray]:
 
 
 def _costs(R: np.ndarray, n_img: int) -> np.ndarray:
+    """``(B,)`` costs of residual rows ``R`` ``(B, N)``: Huber on the first ``n_img``,
+    half squares on the priors (compiled: ~4x cheaper than the NumPy version,
+    :func:`_costs_numpy`, ~2 ms a frame in temporaries)."""
+    return _costs_kernel(np.ascontiguousarray(R, dtype=np.float64), int(n_img), HUBER_PX)
+
+
+def _costs_numpy(R: np.ndarray, n_img: int) -> np.ndarray:
+    """The NumPy twin of :func:`_costs`."""
     a = np.abs(R[:, :n_img])
     c = np.where(a <= HUBER_PX, 0.5 * a * a, HUBER_PX * (a - 0.5 * HUBER_PX)).sum(axis=1)
     return c + 0.5 * np.sum(R[:, n_img:] ** 2, axis=1)
+
+
+@njit(cache=True)
+def _costs_kernel(R, n_img, huber):  # pragma: no cover - compiled
+    B, N = R.shape
+    out = np.zeros(B)
+    for b in range(B):
+        c = 0.0
+        for i in range(n_img):
+            a = abs(R[b, i])
+            c += 0.5 * a * a if a <= huber else huber * (a - 0.5 * huber)
+        for i in range(n_img, N):
+            c += 0.5 * R[b, i] * R[b, i]
+        out[b] = c
+    return out
+
+
+def _damped_steps(A: np.ndarray, g: np.ndarray, lams: tuple[float, ...]) -> np.ndarray:
+    """``(len(lams), P)`` steps ``-(A + lam diag(D)) \\ g``, ``D = diag(A) + 1e-9``, one per
+    damping: compiled Cholesky (two of them ~13 us, two LAPACK calls from Python ~29 us),
+    ``np.linalg.solve`` where it fails (the damped matrix is not positive definite in
+    floating point), a zero step where that fails too."""
+    steps, ok = _cholesky_steps(A, g, np.asarray(lams, dtype=np.float64))
+    D = np.diag(A) + 1e-9
+    for i in np.flatnonzero(~ok):
+        try:
+            steps[i] = -np.linalg.solve(A + lams[i] * np.diag(D), g)
+        except np.linalg.LinAlgError:
+            steps[i] = 0.0
+    return steps
+
+
+@njit(cache=True)
+def _cholesky_steps(A, g, lams):  # pragma: no cover - compiled
+    P = A.shape[0]
+    steps = np.zeros((lams.shape[0], P))
+    ok = np.zeros(lams.shape[0], np.bool_)
+    L = np.empty((P, P))
+    y = np.empty(P)
+    for t in range(lams.shape[0]):
+        good = True
+        for i in range(P):
+            for j in range(i + 1):
+                acc = A[i, j]
+                if i == j:
+                    acc += lams[t] * (A[i, i] + 1e-9)
+                for k in range(j):
+                    acc -= L[i, k] * L[j, k]
+                if i == j:
+                    if not acc > 0.0:
+                        good = False
+                        break
+                    L[i, i] = np.sqrt(acc)
+                else:
+                    L[i, j] = acc / L[j, j]
+            if not good:
+                break
+        if not good:
+            continue
+        for i in range(P):  # L y = -g
+            acc = -g[i]
+            for k in range(i):
+                acc -= L[i, k] * y[k]
+            y[i] = acc / L[i, i]
+        for i in range(P - 1, -1, -1):  # L^T x = y
+            acc = y[i]
+            for k in range(i + 1, P):
+                acc -= L[k, i] * steps[t, k]
+            steps[t, i] = acc / L[i, i]
+        ok[t] = True
+    return steps, ok
 
 
 def _fd_step(n: int) -> np.ndarray:
@@ -188,37 +277,35 @@ def levenberg_marquardt(
     a small change (``converged``): a later call from the returned theta with that ``lam``
     goes on exactly as one longer solve would.
 
-    ``jacobian``: "analytic" (:func:`hullskel.worker.rigid.fit.jacobian.residuals_and_jacobian`)
-    or "fd" (the batched forward differences of :data:`FD_STEP`, the naive twin)."""
+    ``jacobian``: "analytic" (the normal equations of the analytic Jacobian, fused:
+    :func:`hullskel.worker.rigid.fit.jacobian.normal_equations`) or "fd" (the batched
+    forward differences of :data:`FD_STEP` and :func:`_normal_equations`, the naive twin)."""
     theta = np.asarray(theta0, dtype=np.float64).copy()
     if jacobian not in ("analytic", "fd"):
         raise ValueError(f"jacobian must be 'analytic' or 'fd', got {jacobian!r}")
 
-    def linearise(th: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-        """(r (N,), J (N, P), n_img) at ``th``."""
+    def linearise(th: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """(r (N,), J^T W J (P, P), J^T W r (P,), n_img) at ``th``, ``W`` the IRLS
+        weights of the Huber loss at ``r``."""
         if jacobian == "analytic":
-            return residuals_and_jacobian(model, views, th)
+            # fused: the Jacobian's rows go into the normal equations as they are made
+            return normal_equations(model, views, th, HUBER_PX)
         h = _fd_step(len(th))
         T = np.vstack([th[None], th[None] + np.diag(h)])
         R, n = residuals(model, views, T)
-        return R[0], np.ascontiguousarray(((R[1:] - R[0]) / h[:, None]).T), n
-
-    done = 0
-    r, J, n_img = linearise(theta)
-    cost, w = _huber(r, n_img)
-    for _ in range(iterations):
+        J = np.ascontiguousarray(((R[1:] - R[0]) / h[:, None]).T)
+        _, w = _huber(R[0], n)
         # compiled, not BLAS: a threaded BLAS on a loaded machine costs ~10x on this size;
         # the many all-zero columns (covered samples, outline points inside) are skipped
-        A, g = _normal_equations(J, w, r)
-        D = np.diag(A).copy() + 1e-9
-        steps = []
+        A, g = _normal_equations(J, w, R[0])
+        return R[0], A, g, n
+
+    done = 0
+    r, A, g, n_img = linearise(theta)
+    cost = float(_costs(r[None], n_img)[0])
+    for _ in range(iterations):
         lams = tuple(lam * f for f in LM_TRIALS)
-        for lm in lams:
-            try:
-                steps.append(-np.linalg.solve(A + lm * np.diag(D), g))
-            except np.linalg.LinAlgError:
-                steps.append(np.zeros_like(theta))
-        trial = theta[None] + np.array(steps)
+        trial = theta[None] + _damped_steps(A, g, lams)
         Rt, _ = residuals(model, views, trial)
         ct = _costs(Rt, n_img)
         k = int(np.argmin(ct))
@@ -232,8 +319,8 @@ def levenberg_marquardt(
                 if state is not None:
                     state["converged"] = True
                 break
-            r, J, _ = linearise(theta)
-            cost, w = _huber(r, n_img)
+            r, A, g, _ = linearise(theta)
+            cost = float(_costs(r[None], n_img)[0])
         else:
             lam = min(lam * 100.0, 1e6)
     if state is not None:
@@ -464,8 +551,12 @@ def fit_body(
     L = dict(lengths) if lengths else lengths_from_joints(start)
     # each level from the images (a coarse mask made from the fine one's is biased by the
     # double rounding: +20 % coarse energy, enough to reorder hypotheses)
-    coarse = make_views(rig, silhouettes, LEVELS[0], inner=False, fill_holes=fill_holes)
-    fine = make_views(rig, silhouettes, LEVELS[-1], fill_holes=fill_holes)
+    halves: dict = {}  # the half-resolution resize, shared by the two levels
+    coarse = make_views(
+        rig, silhouettes, LEVELS[0], inner=False, fill_holes=fill_holes,
+        n_samples=COARSE_SAMPLES, halves=halves,
+    )  # fmt: skip
+    fine = make_views(rig, silhouettes, LEVELS[-1], fill_holes=fill_holes, halves=halves)
     if not coarse:
         raise ValueError("no silhouette to fit")
     base = BodyModel(start, L, height, up)
@@ -591,7 +682,7 @@ def _confidence(model, views, theta, gap, best, energies, rigid_conf) -> dict[st
     for v in views:
         ua, ub, ra, rb = projected_capsules(v, model, pose)
         pts = outline_points(ua, ub, ra, rb)[0]
-        per_caps += bilinear(v.dt_out, pts).mean(axis=1) / v.scale
+        per_caps += lookup_out(v, pts).mean(axis=1) / v.scale
     per_caps /= max(len(views), 1)
     g = math.tanh(5.0 * max(gap, 0.0))
     joints = {}
