@@ -23,6 +23,7 @@ from hullskel.worker.rigid.limbs import arc_length
 
 # The priors live in one module that cites the sheet; these names stay importable here.
 from hullskel.worker.rigid.priors import LENGTH_RATIOS, segment_lengths
+from numba import njit
 
 SEGMENT_NAMES = tuple(LENGTH_RATIOS)  # params.subject.segment_lengths, API.md's order
 
@@ -125,18 +126,65 @@ def foot_direction(
     return c - (c @ axis) * axis
 
 
+@njit(cache=True)
+def _box_voxels(occ, lo, hi, origin, voxel_size):
+    """World centres ``(K, 3)`` of the occupied voxels of ``occ[lo[2]:hi[2], lo[1]:hi[1],
+    lo[0]:hi[0]]`` (x, y, z bounds), in C order: ``origin + voxel_size * (x, y, z)``
+    element by element, as numpy computes it from ``np.nonzero``."""
+    count = 0
+    for z in range(lo[2], hi[2]):
+        for y in range(lo[1], hi[1]):
+            for x in range(lo[0], hi[0]):
+                if occ[z, y, x]:
+                    count += 1
+    out = np.empty((count, 3), np.float64)
+    k = 0
+    for z in range(lo[2], hi[2]):
+        for y in range(lo[1], hi[1]):
+            for x in range(lo[0], hi[0]):
+                if occ[z, y, x]:
+                    out[k, 0] = origin[0] + voxel_size * np.float64(x)
+                    out[k, 1] = origin[1] + voxel_size * np.float64(y)
+                    out[k, 2] = origin[2] + voxel_size * np.float64(z)
+                    k += 1
+    return out
+
+
 def _voxels_near(
     occupancy: np.ndarray, origin: np.ndarray, voxel_size: float, centre: np.ndarray, radius: float
 ) -> np.ndarray:
-    """World centres ``(K, 3)`` of the occupied voxels in the cube of half-side ``radius``."""
+    """World centres ``(K, 3)`` of the occupied voxels in the cube of half-side ``radius``.
+
+    Parameters
+    ----------
+    occupancy : (nz, ny, nx) bool
+        The volume.
+    origin : (3,) float
+        World centre of voxel [0, 0, 0].
+    voxel_size : float
+        Voxel size, world units.
+    centre : (3,) float
+        The cube's centre, world units.
+    radius : float
+        The cube's half-side, world units.
+
+    Returns
+    -------
+    (K, 3) float
+        World coordinates, in C order of the grid (z slowest).
+    """
     lo = np.floor((centre - radius - origin) / voxel_size).astype(int)
     hi = np.ceil((centre + radius - origin) / voxel_size).astype(int) + 1
     shape = np.array(occupancy.shape[::-1])  # (nx, ny, nz)
     lo = np.clip(lo, 0, shape)
     hi = np.clip(hi, 0, shape)
-    sub = occupancy[lo[2] : hi[2], lo[1] : hi[1], lo[0] : hi[0]]
-    iz, iy, ix = np.nonzero(sub)
-    return origin + voxel_size * np.column_stack([ix + lo[0], iy + lo[1], iz + lo[2]])
+    return _box_voxels(
+        np.ascontiguousarray(occupancy, dtype=np.bool_),
+        lo.astype(np.int64),
+        hi.astype(np.int64),
+        np.asarray(origin, dtype=np.float64),
+        float(voxel_size),
+    )
 
 
 def chest_lateral(

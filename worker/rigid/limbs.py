@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from hullskel.worker.rigid.linking import LinkResult, Neighbours, adaptive_link, neighbours
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
+from numba import njit
+from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
 
@@ -58,7 +58,16 @@ def resample_polylines(polylines: list[np.ndarray], spacing: float) -> np.ndarra
         return np.zeros((0, 3))
     pts = np.concatenate(chunks)
     key = np.floor(pts / (0.5 * spacing)).astype(np.int64)
-    _, first = np.unique(key, axis=0, return_index=True)
+    # One int64 per cell instead of rows: the same first occurrences, without the slow
+    # row-wise unique (a cell's number is injective on the key's bounding box).
+    key = key - key.min(axis=0)
+    span = key.max(axis=0) + 1
+    if float(span[0]) * float(span[1]) * float(span[2]) < 2.0**62:
+        _, first = np.unique(
+            (key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2], return_index=True
+        )
+    else:
+        _, first = np.unique(key, axis=0, return_index=True)
     return pts[np.sort(first)]
 
 
@@ -69,14 +78,59 @@ def arc_length(path: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
 
 
+@njit(cache=True)
+def _pair_components(n, pairs):
+    """Component labels ``(n,)`` of the graph with edges ``pairs`` (E, 2), numbered by
+    their lowest node (scipy's ``connected_components`` numbering): union-find."""
+    parent = np.arange(n)
+    for e in range(pairs.shape[0]):
+        a = pairs[e, 0]
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        b = pairs[e, 1]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a != b:
+            if a < b:
+                parent[b] = a
+            else:
+                parent[a] = b
+    labels = np.empty(n, np.int64)
+    root_label = np.full(n, -1, np.int64)
+    count = 0
+    for i in range(n):
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        if root_label[r] < 0:
+            root_label[r] = count
+            count += 1
+        labels[i] = root_label[r]
+    return labels
+
+
 def radius_components(points: np.ndarray, radius: float) -> np.ndarray:
-    """Connected-component label ``(N,)`` of the graph joining points closer than ``radius``."""
+    """Connected-component label ``(N,)`` of the graph joining points closer than ``radius``.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Points, world units.
+    radius : float
+        Join distance, world units.
+
+    Returns
+    -------
+    (N,) int64
+        Labels 0, 1, ... numbered in the order of each component's first point.
+    """
     n = len(points)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    return connected_components(g, directed=False)[1]
+    return _pair_components(n, np.ascontiguousarray(pairs, dtype=np.int64).reshape(-1, 2))
 
 
 @dataclass
@@ -111,12 +165,54 @@ def _limb(name: str, points: np.ndarray, res: LinkResult) -> Limb:
     return Limb(name, points[idx], idx, res.tightness, True)
 
 
+@njit(cache=True)
+def _within(points, path, radius):
+    """Mask ``(N,)``: is some ``path`` point closer than ``radius`` to each of ``points``?
+
+    The distance is ``sqrt((dx^2 + dy^2) + dz^2)``, summed in the order a k-d tree of the
+    path sums it, so each answer is the one ``tree.query(points)[0] < radius`` gives.
+    """
+    n = points.shape[0]
+    m = path.shape[0]
+    out = np.zeros(n, np.bool_)
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for a in range(3):
+        lo[a] = path[:, a].min()
+        hi[a] = path[:, a].max()
+    for i in range(n):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        # A point this far outside the path's box in one axis (a margin for the rounding)
+        # has no path point within ``radius``.
+        if (
+            px < lo[0] - 1.01 * radius
+            or px > hi[0] + 1.01 * radius
+            or py < lo[1] - 1.01 * radius
+            or py > hi[1] + 1.01 * radius
+            or pz < lo[2] - 1.01 * radius
+            or pz > hi[2] + 1.01 * radius
+        ):
+            continue
+        for j in range(m):
+            dx = px - path[j, 0]
+            dy = py - path[j, 1]
+            dz = pz - path[j, 2]
+            if math.sqrt((dx * dx + dy * dy) + dz * dz) < radius:
+                out[i] = True
+                break
+    return out
+
+
 def _near(points: np.ndarray, path: np.ndarray, radius: float) -> np.ndarray:
-    """Mask of points within ``radius`` of any point of ``path``."""
+    """Mask ``(N,)`` of ``points`` (N, 3) within ``radius`` (world units) of any point of
+    ``path`` (M, 3)."""
     if len(path) == 0:
         return np.zeros(len(points), dtype=bool)
-    d, _ = cKDTree(path).query(points, k=1)
-    return d < radius
+    return _within(
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(path, dtype=np.float64),
+        float(radius),
+    )
 
 
 #: A linked path longer than this many times its chord (plus a few point spacings) has
@@ -170,12 +266,20 @@ def _max_hop(path: np.ndarray) -> float:
 
 
 class _Linker:
-    def __init__(self, points: np.ndarray, nbrs: Neighbours, goal: int, spacing: float):
+    def __init__(
+        self,
+        points: np.ndarray,
+        nbrs: Neighbours,
+        goal: int,
+        spacing: float,
+        share: _Linker | None = None,
+    ):
         self.points, self.nbrs, self.goal = points, nbrs, goal
         self.spacing = spacing
         self.dist_range = (1.6 * spacing, nbrs.radius)
-        self._pairs: np.ndarray | None = None
-        self._weights = np.zeros(0)
+        # A linker to another goal over the same neighbourhoods (``share``) searches the
+        # same graph: one holder, built on the first geodesic either of them needs.
+        self._graph: list[_HopGraph | None] = share._graph if share is not None else [None]
 
     def __call__(self, start: int, blocked: np.ndarray | None = None) -> LinkResult:
         if blocked is not None:
@@ -202,22 +306,11 @@ class _Linker:
         where the skeleton has one."""
         from scipy.sparse.csgraph import dijkstra
 
-        n = len(self.points)
-        if self._pairs is None:
-            rows = np.repeat(np.arange(n), self.nbrs.idx.shape[1])
-            cols = self.nbrs.idx.ravel()
-            d = self.nbrs.dist.ravel()
-            ok = cols >= 0
-            w = d[ok] * (1.0 + (d[ok] / (3.0 * self.spacing)) ** 2)
-            self._pairs = np.column_stack([rows[ok], cols[ok]])
-            self._weights = w + 1e-9
-        pairs, w = self._pairs, self._weights
-        if blocked is not None:
-            keep = ~(blocked[pairs[:, 0]] | blocked[pairs[:, 1]])
-            pairs, w = pairs[keep], w[keep]
-        if len(pairs) == 0:
+        if self._graph[0] is None:
+            self._graph[0] = _HopGraph.of(self.nbrs, self.spacing)
+        g = self._graph[0].csr(blocked)
+        if g is None:
             return np.zeros(0, np.int64)
-        g = coo_matrix((w, (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
         dist, pred = dijkstra(g, directed=False, indices=start, return_predecessors=True)
         if not np.isfinite(dist[self.goal]):
             return np.zeros(0, np.int64)
@@ -225,6 +318,84 @@ class _Linker:
         while path[-1] != start:
             path.append(int(pred[path[-1]]))
         return np.asarray(path[::-1], dtype=np.int64)
+
+
+@njit(cache=True)
+def _sorted_hops(idx, dist, scale):
+    """The hops ``i -> idx[i, j]`` (entries >= 0) of a neighbour table, sorted by row and
+    then by column, and their costs ``d (1 + (d / scale)^2) + 1e-9`` (d = ``dist[i, j]``),
+    computed term by term as numpy does: ``(rows, cols)`` int32 and ``w`` float64 (E,)."""
+    n, k = idx.shape
+    count = 0
+    for i in range(n):
+        for j in range(k):
+            if idx[i, j] >= 0:
+                count += 1
+    rows = np.empty(count, np.int32)
+    cols = np.empty(count, np.int32)
+    w = np.empty(count, np.float64)
+    e = 0
+    for i in range(n):
+        first = e
+        for j in range(k):
+            c = idx[i, j]
+            if c < 0:
+                continue
+            d = dist[i, j]
+            t = d / scale
+            wc = d * (1.0 + t * t) + 1e-9
+            # insertion into the row's run, kept sorted by column (a row holds <= k hops)
+            m = e
+            while m > first and cols[m - 1] > c:
+                cols[m] = cols[m - 1]
+                w[m] = w[m - 1]
+                m -= 1
+            cols[m] = c
+            w[m] = wc
+            rows[e] = i
+            e += 1
+    return rows, cols, w
+
+
+@dataclass
+class _HopGraph:
+    """The linking neighbourhoods as a graph for Dijkstra: the hops ``rows`` -> ``cols``
+    (E,) int32, sorted by row and then by column, and their costs ``w`` (E,).
+
+    The order is the canonical one a COO matrix of the hops takes on its way to CSR
+    (``tocsr`` sorts each row's columns), found once instead of per search, so that
+    :meth:`csr` hands Dijkstra the very matrix the COO route built.
+    """
+
+    n: int
+    rows: np.ndarray
+    cols: np.ndarray
+    w: np.ndarray
+
+    @classmethod
+    def of(cls, nbrs: Neighbours, spacing: float) -> _HopGraph:
+        """The hops of ``nbrs`` (missing entries dropped); a hop of length d costs
+        ``d (1 + (d / 3 spacing)^2) + 1e-9`` (world units; the 1e-9 keeps zero-length
+        hops between duplicate points in the graph)."""
+        rows, cols, w = _sorted_hops(
+            np.ascontiguousarray(nbrs.idx, dtype=np.int64),
+            np.ascontiguousarray(nbrs.dist, dtype=np.float64),
+            3.0 * spacing,
+        )
+        return cls(len(nbrs.idx), rows, cols, w)
+
+    def csr(self, blocked: np.ndarray | None = None) -> csr_matrix | None:
+        """The ``(n, n)`` CSR matrix of the hops that touch no ``blocked`` point (None
+        when there are none)."""
+        rows, cols, w = self.rows, self.cols, self.w
+        if blocked is not None:
+            keep = ~(blocked[rows] | blocked[cols])
+            rows, cols, w = rows[keep], cols[keep], w[keep]
+        if len(rows) == 0:
+            return None
+        indptr = np.zeros(self.n + 1, np.int32)
+        np.cumsum(np.bincount(rows, minlength=self.n), out=indptr[1:])
+        return csr_matrix((w, cols, indptr), shape=(self.n, self.n))
 
 
 def segment_skeleton(
@@ -354,7 +525,7 @@ def segment_skeleton(
                 if (d_up >= ARM_GOAL * height).any()
                 else len(d_up) - 1
             )
-            arm_link = _Linker(pts, nbrs, int(spine.indices[k]), spacing)
+            arm_link = _Linker(pts, nbrs, int(spine.indices[k]), spacing, share=link)
         for _, start, lab in cands[:6]:
             r = link(start, excluded)
             if arm_link is not link and r.ok and _max_hop(pts[r.path]) > MAX_ARM_HOP * height:
@@ -412,19 +583,24 @@ def geodesic_from(
     from scipy.sparse.csgraph import dijkstra
 
     n = len(points)
-    rows = np.repeat(np.arange(n), nbrs.idx.shape[1])
-    cols = nbrs.idx.ravel()
-    d = nbrs.dist.ravel()
-    ok = cols >= 0
-    w = d[ok] * (1.0 + (d[ok] / (3.0 * spacing)) ** 2) + 1e-9
-    g = coo_matrix((w, (rows[ok], cols[ok])), shape=(n, n)).tocsr()
+    g = _HopGraph.of(nbrs, spacing).csr()
+    if g is None:  # no hops: only the source is reached
+        g = csr_matrix((n, n))
     cost, pred = dijkstra(g, directed=False, indices=int(source), return_predecessors=True)
     arc = np.full(n, np.inf)
     arc[source] = 0.0
+    # Hop lengths as ``np.linalg.norm`` of one hop gives them (``sqrt(v.dot(v))``, the
+    # BLAS dot whose rounding a row-wise norm need not share), without its call overhead;
+    # the hops are summed in order of cost, each point after its predecessor.
+    pts = np.asarray(points, dtype=np.float64)
+    reached = np.flatnonzero(np.isfinite(cost) & (pred >= 0))
+    hop = pts[reached] - pts[pred[reached]]
+    length = np.full(n, np.nan)
+    length[reached] = [math.sqrt(v.dot(v)) for v in hop]
     for i in np.argsort(cost, kind="stable"):
         p = pred[i]
-        if np.isfinite(cost[i]) and p >= 0:
-            arc[i] = arc[p] + float(np.linalg.norm(points[i] - points[p]))
+        if p >= 0 and np.isfinite(cost[i]):
+            arc[i] = arc[p] + length[i]
     pred = np.where(pred < 0, -1, pred).astype(np.int64)
     return arc, pred
 
@@ -446,11 +622,16 @@ def skeleton_tips(
         return np.zeros(0, np.int64)
     a = np.where(finite, arc, -np.inf)
     tree = cKDTree(pts)
+    which = np.flatnonzero(finite & (a >= min_share * a.max()))
     cand = []
-    for i in np.flatnonzero(finite & (a >= min_share * a.max())):
-        nb = tree.query_ball_point(pts[i], radius)
-        if a[i] >= max(a[j] for j in nb):
-            cand.append(int(i))
+    if len(which):
+        # one ball query for all candidates; each ball holds its own centre, so none is
+        # empty, and the largest arc length of each is a segment maximum
+        balls = tree.query_ball_point(pts[which], radius)
+        sizes = np.array([len(b) for b in balls])
+        flat = np.concatenate([np.asarray(b, dtype=np.int64) for b in balls])
+        top = np.maximum.reduceat(a[flat], np.concatenate([[0], np.cumsum(sizes)[:-1]]))
+        cand = [int(i) for i in which[a[which] >= top]]
     cand.sort(key=lambda i: -a[i])
     kept: list[int] = []
     for i in cand:

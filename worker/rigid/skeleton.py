@@ -60,7 +60,15 @@ from hullskel.worker.rigid.limbs import (
     unit,
 )
 from hullskel.worker.rigid.priors import ANKLE_HEIGHT, FILL_LENGTHS, TORSO_ABOVE_HIPS
-from hullskel.worker.rigid.torso import box_density, surface_distance, torso_point, trunk_axis
+from hullskel.worker.rigid.torso import (
+    box_density,
+    occupied_xyz,
+    summed_area_table,
+    surface_distance,
+    torso_point,
+    trunk_axis,
+)
+from numba import njit
 
 JOINT_NAMES = (
     "torso", "neck", "head",
@@ -130,15 +138,45 @@ def _subject(params: Any) -> tuple[float | None, dict[str, float] | None, np.nda
     return height, lengths, hint
 
 
+@njit(cache=True)
+def _mean_rows(xyz):
+    """Column means ``(3,)`` of voxel indices ``xyz`` (N, 3), N > 0: ``xyz.mean(axis=0)``
+    without its strided pass. The sums are of whole numbers below 2**53, exact in any
+    order, so the quotient is the very one numpy's mean gives."""
+    s = np.zeros(3)
+    for i in range(xyz.shape[0]):
+        s[0] += xyz[i, 0]
+        s[1] += xyz[i, 1]
+        s[2] += xyz[i, 2]
+    return s / xyz.shape[0]
+
+
+@dataclass
+class _Voxels:
+    """The occupied voxels, found once per frame: grid indices ``xyz`` (N, 3) (x, y, z)
+    and their coordinate ``c`` (N,) along the rig's up, in voxels from voxel [0, 0, 0]."""
+
+    xyz: np.ndarray
+    c: np.ndarray
+
+    def along_up(self, origin: np.ndarray, voxel: float, up: np.ndarray) -> np.ndarray:
+        """World coordinate ``(N,)`` along the rig's ``up`` of every occupied voxel centre."""
+        return float(origin @ up) + voxel * self.c
+
+
 def _cog_and_extent(
     occupancy: np.ndarray, origin: np.ndarray, voxel: float, up: np.ndarray
-) -> tuple[np.ndarray, float]:
+) -> tuple[np.ndarray, float, _Voxels]:
     """Centre of gravity (section 5.1) and the volume's extent along ``up`` (the stature
-    of an upright subject), from one pass over the voxels."""
-    iz, iy, ix = np.nonzero(occupancy)
-    xyz = np.column_stack([ix, iy, iz]).astype(np.float64)
+    of an upright subject), from one pass over the voxels, and those voxels (for the
+    sole's and the top's heights)."""
+    xyz = occupied_xyz(occupancy)
     c = xyz @ up
-    return origin + voxel * xyz.mean(axis=0), float((c.max() - c.min() + 1.0) * voxel)
+    return (
+        origin + voxel * _mean_rows(xyz),
+        float((c.max() - c.min() + 1.0) * voxel),
+        _Voxels(xyz, c),
+    )
 
 
 def _straight(a: np.ndarray, direction: np.ndarray, length: float, step: float) -> np.ndarray:
@@ -187,6 +225,7 @@ def _body_frame(
     voxel: float,
     up: np.ndarray,
     spacing: float,
+    occupied: np.ndarray | None = None,
 ) -> _BodyFrame | None:
     """None when the subject is upright, else its own frame (:class:`_BodyFrame`).
 
@@ -216,12 +255,14 @@ def _body_frame(
         The rig's unit up vector.
     spacing : float
         The skeleton points' spacing, world units.
+    occupied : (M, 3) float or None
+        The volume's occupied voxel indices (x, y, z; :func:`occupied_xyz`), if found.
 
     Returns
     -------
     _BodyFrame or None
     """
-    th = surface_distance(occ, origin, voxel, pts)
+    th = surface_distance(occ, origin, voxel, pts, occupied)
     if not np.any(th > 0):
         return None
     centre, a = trunk_axis(pts, th)
@@ -303,7 +344,7 @@ def rigid_skeleton(
     height_given, lengths_given, hint = _subject(params)
     if not occ.any():
         raise RigidError("torso", "the volume is empty")
-    cog, height_hull = _cog_and_extent(occ, origin, voxel, up)
+    cog, height_hull, vox = _cog_and_extent(occ, origin, voxel, up)
     spacing = SPACING_VOXELS * voxel
     pts = resample_polylines(list(polylines or []), spacing)
     if len(pts) < 10:
@@ -312,7 +353,7 @@ def rigid_skeleton(
     # part of ``up`` from here on, the stature comes from the skeleton's span rather than
     # the volume's extent along up, the extremities are told apart by shape and there is
     # no floor to stand on.
-    frame = _body_frame(pts, occ, origin, voxel, up, spacing)
+    frame = _body_frame(pts, occ, origin, voxel, up, spacing, vox.xyz)
     starts = None
     if frame is not None:
         up = frame.axis
@@ -331,13 +372,14 @@ def rigid_skeleton(
     if len(where) < 8:
         where = np.arange(len(pts))
     dens = np.zeros(len(pts))
-    dens[where] = box_density(occ, origin, voxel, pts[where], 0.07 * height)
+    sat = summed_area_table(occ)  # both density lookups share the volume's table
+    dens[where] = box_density(occ, origin, voxel, pts[where], 0.07 * height, sat)
     _, torso_idx = torso_point(pts, cog, radius=0.15 * height, density=dens)
 
     # 5.2 linking and segmentation
     above = np.flatnonzero(pts @ up > pts[torso_idx] @ up + HEAD_ABOVE_TORSO * height)
     tip_density = np.zeros(len(pts))
-    tip_density[above] = box_density(occ, origin, voxel, pts[above], HEAD_CUBE * height)
+    tip_density[above] = box_density(occ, origin, voxel, pts[above], HEAD_CUBE * height, sat)
     seg = segment_skeleton(pts, torso_idx, up, height, spacing, tip_density, starts)
     warnings.extend(seg.warnings)
     if not seg.legs:
@@ -353,9 +395,7 @@ def rigid_skeleton(
     filled: list[tuple[np.ndarray, np.ndarray]] = []
     # the sole: the volume's bottom along up (a body that is not upright stands on no floor)
     floor = (
-        None
-        if frame is not None
-        else float(np.min(_along_up(occ, origin, voxel, up))) - 0.5 * voxel
+        None if frame is not None else float(np.min(vox.along_up(origin, voxel, up))) - 0.5 * voxel
     )
     given = frozenset(lengths_given or {})
     rigid = _joints(
@@ -379,7 +419,7 @@ def rigid_skeleton(
         # are missing from the hull (one view lost them), so the hull's extent is short of
         # the stature. The stature then reaches from the top down to that ankle plus the
         # ankle's height above the sole; a few rounds settle the lengths it scales.
-        top = float(np.max(_along_up(occ, origin, voxel, up))) + 0.5 * voxel
+        top = float(np.max(vox.along_up(origin, voxel, up))) + 0.5 * voxel
         bottom = top - height_hull
         for _ in range(3):
             if not filled:
@@ -419,12 +459,6 @@ ANKLE_ABOVE_SOLE = ANKLE_HEIGHT
 #: The stature recovered from a continued shank stays within this factor of the hull's
 #: extent (a shank is ~0.25 H).
 MAX_STATURE_GAIN = 1.35
-
-
-def _along_up(occ: np.ndarray, origin: np.ndarray, voxel: float, up: np.ndarray) -> np.ndarray:
-    """World coordinate along ``up`` of every occupied voxel centre."""
-    iz, iy, ix = np.nonzero(occ)
-    return float(origin @ up) + voxel * (np.column_stack([ix, iy, iz]).astype(np.float64) @ up)
 
 
 def _joints(

@@ -12,7 +12,10 @@ thickest part of a body.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 
 def centre_of_gravity(occupancy: np.ndarray, origin: np.ndarray, voxel_size: float) -> np.ndarray:
@@ -24,30 +27,88 @@ def centre_of_gravity(occupancy: np.ndarray, origin: np.ndarray, voxel_size: flo
     return np.asarray(origin, dtype=np.float64) + float(voxel_size) * idx_mean
 
 
+@njit(cache=True)
+def _summed_area(occ):
+    """Summed-area table ``(nz + 1, ny + 1, nx + 1)`` int32 of a bool volume, one pass.
+
+    ``sat[z, y, x]`` is the number of occupied voxels in ``occ[:z, :y, :x]``; the cumulative
+    sums are exact integers, so any summation order gives the table three numpy cumsums do.
+    """
+    nz, ny, nx = occ.shape
+    sat = np.zeros((nz + 1, ny + 1, nx + 1), np.int32)
+    for z in range(nz):
+        for y in range(ny):
+            row = 0
+            for x in range(nx):
+                if occ[z, y, x]:
+                    row += 1
+                sat[z + 1, y + 1, x + 1] = (
+                    row + sat[z, y + 1, x + 1] + sat[z + 1, y, x + 1] - sat[z, y, x + 1]
+                )
+    return sat
+
+
+def summed_area_table(occupancy: np.ndarray) -> np.ndarray:
+    """The volume's summed-area table for :func:`box_density` (several calls share one).
+
+    Parameters
+    ----------
+    occupancy : (nz, ny, nx) bool
+        The volume.
+
+    Returns
+    -------
+    (nz + 1, ny + 1, nx + 1) int32
+        Occupied voxel counts of every corner box ``[:z, :y, :x]``.
+    """
+    return _summed_area(np.ascontiguousarray(occupancy, dtype=np.bool_))
+
+
 def box_density(
-    occupancy: np.ndarray, origin: np.ndarray, voxel_size: float, points: np.ndarray, half: float
+    occupancy: np.ndarray,
+    origin: np.ndarray,
+    voxel_size: float,
+    points: np.ndarray,
+    half: float,
+    table: np.ndarray | None = None,
 ) -> np.ndarray:
     """Occupied share ``(N,)`` of the cube of half-side ``half`` (world) around each point.
 
-    One summed-area table of the volume answers every cube in O(1).
+    One summed-area table of the volume answers every cube in O(1); ``table``
+    (:func:`summed_area_table` of ``occupancy``) is built here when not given. The counts
+    are exact integers, whichever table answers.
+
+    Parameters
+    ----------
+    occupancy : (nz, ny, nx) bool
+        The volume.
+    origin : (3,) float
+        World centre of voxel [0, 0, 0].
+    voxel_size : float
+        Voxel size, world units.
+    points : (N, 3) float
+        Cube centres, world units.
+    half : float
+        The cubes' half-side, world units (rounded to whole voxels, at least one).
+    table : (nz + 1, ny + 1, nx + 1) int or None
+        The volume's summed-area table, to share between calls.
+
+    Returns
+    -------
+    (N,) float
+        Occupied share of each cube, in [0, 1] (the grid's outside counts as empty).
     """
     occ = np.asarray(occupancy, dtype=bool)
     ijk = np.rint((np.asarray(points) - origin) / voxel_size).astype(np.int64)[:, ::-1]  # z y x
     h = max(int(round(half / voxel_size)), 1)
-    shape = np.array(occ.shape)
     if len(ijk) == 0:
         return np.zeros(0)
-    # The table covers only the cubes' bounding box (one in-place pass per axis).
-    b0 = np.clip(ijk.min(axis=0) - h, 0, shape)
-    b1 = np.clip(ijk.max(axis=0) + h + 1, 0, shape)
-    sub = occ[b0[0] : b1[0], b0[1] : b1[1], b0[2] : b1[2]]
-    sat = np.zeros(tuple(s + 1 for s in sub.shape), dtype=np.int32)
-    core = sat[1:, 1:, 1:]
-    np.cumsum(sub, axis=0, dtype=np.int32, out=core)
-    np.cumsum(core, axis=1, out=core)
-    np.cumsum(core, axis=2, out=core)
-    lo = np.clip(ijk - h, b0, b1) - b0
-    hi = np.clip(ijk + h + 1, b0, b1) - b0
+    sat = summed_area_table(occ) if table is None else table
+    shape = np.array(occ.shape)
+    # Clipping to the grid gives the same boxes as clipping to the cubes' bounding box
+    # (which the grid's clip already contains).
+    lo = np.clip(ijk - h, 0, shape)
+    hi = np.clip(ijk + h + 1, 0, shape)
     z0, y0, x0 = lo.T
     z1, y1, x1 = hi.T
     total = (
@@ -103,36 +164,201 @@ def torso_point(
     return pts[i].copy(), i
 
 
+@njit(cache=True)
+def _occupied_xyz(occ):
+    """(x, y, z) indices ``(N, 3)`` float64 of the occupied voxels of a bool volume in C
+    order of the grid: ``np.column_stack(np.nonzero(occ)[::-1]).astype(float)`` in one
+    pass, without the index arrays."""
+    nz, ny, nx = occ.shape
+    count = 0
+    for z in range(nz):
+        for y in range(ny):
+            for x in range(nx):
+                if occ[z, y, x]:
+                    count += 1
+    out = np.empty((count, 3), np.float64)
+    k = 0
+    for z in range(nz):
+        for y in range(ny):
+            for x in range(nx):
+                if occ[z, y, x]:
+                    out[k, 0] = x
+                    out[k, 1] = y
+                    out[k, 2] = z
+                    k += 1
+    return out
+
+
+def occupied_xyz(occupancy: np.ndarray) -> np.ndarray:
+    """Grid indices ``(N, 3)`` (x, y, z, float) of the occupied voxels.
+
+    Parameters
+    ----------
+    occupancy : (nz, ny, nx) bool
+        The volume.
+
+    Returns
+    -------
+    (N, 3) float
+        Voxel indices (whole numbers, in voxels) in C order of the grid, as
+        ``np.column_stack(np.nonzero(occupancy)[::-1]).astype(float)`` gives them.
+    """
+    return _occupied_xyz(np.ascontiguousarray(occupancy, dtype=np.bool_))
+
+
+def boundary_voxels(occupancy: np.ndarray, occupied: np.ndarray | None = None) -> np.ndarray:
+    """Grid indices ``(B, 3)`` (x, y, z, float) of the volume's boundary voxels.
+
+    Parameters
+    ----------
+    occupancy : (nz, ny, nx) bool
+        The volume.
+    occupied : (N, 3) float or None
+        Its occupied voxels' indices in C order (:func:`occupied_xyz`), when the caller has
+        them: the boundary is then picked from them rather than from the whole grid.
+
+    Returns
+    -------
+    (B, 3) float
+        The occupied voxels with an empty 6-neighbour (the grid's own faces count as
+        empty), in C order of the grid (``np.nonzero``'s).
+    """
+    occ = np.ascontiguousarray(occupancy, dtype=np.bool_)
+    xyz = _occupied_xyz(occ) if occupied is None else np.ascontiguousarray(occupied, np.float64)
+    iz, iy, ix = np.nonzero(_boundary_mask(occ, xyz)[0])
+    return np.column_stack([ix, iy, iz]).astype(np.float64)
+
+
+@njit(cache=True)
+def _boundary_mask(occ, xyz):
+    """The boundary voxels of ``occ`` as a mask (same shape), from its occupied voxels'
+    indices ``xyz`` (N, 3) (x, y, z), and how many there are (:func:`boundary_voxels`)."""
+    nz, ny, nx = occ.shape
+    mask = np.zeros(occ.shape, np.bool_)
+    count = 0
+    for i in range(xyz.shape[0]):
+        x = int(xyz[i, 0])
+        y = int(xyz[i, 1])
+        z = int(xyz[i, 2])
+        if (
+            z == 0
+            or z == nz - 1
+            or y == 0
+            or y == ny - 1
+            or x == 0
+            or x == nx - 1
+            or not occ[z - 1, y, x]
+            or not occ[z + 1, y, x]
+            or not occ[z, y - 1, x]
+            or not occ[z, y + 1, x]
+            or not occ[z, y, x - 1]
+            or not occ[z, y, x + 1]
+        ):
+            mask[z, y, x] = True
+            count += 1
+    return mask, count
+
+
+@njit(cache=True)
+def _nearest_in_mask(mask, q):
+    """Distance ``(N,)`` (voxels) from each point ``q`` (N, 3) (x, y, z, voxel units) to
+    the nearest set voxel of ``mask`` (at least one is set).
+
+    Cubic shells of growing Chebyshev radius r around the point's nearest voxel are
+    searched until the best distance is below r + 1/2 (a voxel outside the shells is at
+    least that far, the point being within 1/2 of the shells' centre in every axis; a
+    quarter voxel of slack covers rounding). The distance is
+    ``sqrt((dx^2 + dy^2) + dz^2)``, summed in the order a k-d tree of the voxels sums
+    it, so the minimum is the very number such a tree answers.
+    """
+    nz, ny, nx = mask.shape
+    out = np.empty(q.shape[0])
+    for i in range(q.shape[0]):
+        qx, qy, qz = q[i, 0], q[i, 1], q[i, 2]
+        cx = int(np.floor(qx + 0.5))
+        cy = int(np.floor(qy + 0.5))
+        cz = int(np.floor(qz + 0.5))
+        # the shells have reached every voxel of the grid once r covers the farthest corner
+        far = max(abs(cx), abs(cx - nx + 1), abs(cy), abs(cy - ny + 1), abs(cz), abs(cz - nz + 1))
+        best = np.inf
+        # no voxel of the grid lies nearer (Chebyshev) than the grid's box
+        r = max(0, -cx, cx - nx + 1, -cy, cy - ny + 1, -cz, cz - nz + 1)
+        while True:
+            for z in range(max(cz - r, 0), min(cz + r, nz - 1) + 1):
+                on_z = z == cz - r or z == cz + r
+                for y in range(max(cy - r, 0), min(cy + r, ny - 1) + 1):
+                    if on_z or y == cy - r or y == cy + r:
+                        x0, x1, step = cx - r, cx + r, 1
+                    else:  # inside the shell's faces in z and y: only its two x faces
+                        x0, x1, step = cx - r, cx + r, max(2 * r, 1)
+                    for x in range(x0, x1 + 1, step):
+                        if x < 0 or x >= nx or not mask[z, y, x]:
+                            continue
+                        dx = qx - x
+                        dy = qy - y
+                        dz = qz - z
+                        d = math.sqrt((dx * dx + dy * dy) + dz * dz)
+                        if d < best:
+                            best = d
+            if best < r + 0.25 or r >= far:
+                break
+            r += 1
+        out[i] = best
+    return out
+
+
 def surface_distance(
-    occupancy: np.ndarray, origin: np.ndarray, voxel_size: float, points: np.ndarray
+    occupancy: np.ndarray,
+    origin: np.ndarray,
+    voxel_size: float,
+    points: np.ndarray,
+    occupied: np.ndarray | None = None,
 ) -> np.ndarray:
     """Distance ``(N,)`` (world) from each point to the nearest boundary voxel of the volume.
 
     On curve-skeleton points this is the local thickness (the inscribed radius): about
     0.06 H in the trunk, 0.03 H in the head, 0.01-0.02 H in hands and feet. Boundary voxels
-    are the occupied ones with an empty 6-neighbour (the grid's own faces count as empty);
-    one k-d tree of them answers every point, far cheaper than a distance transform of the
-    whole grid.
-    """
-    occ = np.asarray(occupancy, dtype=bool)
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    pad = np.pad(occ, 1)
-    inner = (
-        pad[2:, 1:-1, 1:-1]
-        & pad[:-2, 1:-1, 1:-1]
-        & pad[1:-1, 2:, 1:-1]
-        & pad[1:-1, :-2, 1:-1]
-        & pad[1:-1, 1:-1, 2:]
-        & pad[1:-1, 1:-1, :-2]
-    )
-    iz, iy, ix = np.nonzero(occ & ~inner)
-    if len(ix) == 0 or len(pts) == 0:
-        return np.zeros(len(pts))
-    from scipy.spatial import cKDTree
+    are the occupied ones with an empty 6-neighbour (the grid's own faces count as empty,
+    :func:`boundary_voxels`); each point searches the grid around itself outwards until
+    the nearest is certain, far cheaper than a distance transform of the whole grid (or a
+    k-d tree of all the boundary voxels, which answers the same numbers).
 
-    tree = cKDTree(np.column_stack([ix, iy, iz]).astype(np.float64))
-    d, _ = tree.query((pts - np.asarray(origin, dtype=np.float64)) / voxel_size, k=1)
-    return np.asarray(d, dtype=np.float64) * float(voxel_size)
+    Parameters
+    ----------
+    occupancy : (nz, ny, nx) bool
+        The volume.
+    origin : (3,) float
+        World centre of voxel [0, 0, 0].
+    voxel_size : float
+        Voxel size, world units.
+    points : (N, 3) float
+        Query points, world units.
+    occupied : (N, 3) float or None
+        The volume's occupied voxel indices (:func:`occupied_xyz`), when already found.
+
+    Returns
+    -------
+    (N,) float
+        Distance to the nearest boundary voxel centre, world units (zeros for an empty
+        volume).
+
+    Raises
+    ------
+    ValueError
+        When a point is not finite (as the k-d tree did).
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return np.zeros(0)
+    occ = np.ascontiguousarray(occupancy, dtype=np.bool_)
+    xyz = _occupied_xyz(occ) if occupied is None else np.ascontiguousarray(occupied, np.float64)
+    mask, count = _boundary_mask(occ, xyz)
+    if count == 0:
+        return np.zeros(len(pts))
+    q = np.ascontiguousarray((pts - np.asarray(origin, dtype=np.float64)) / voxel_size)
+    if not np.all(np.isfinite(q)):
+        raise ValueError("surface_distance: the points must be finite")
+    return _nearest_in_mask(mask, q) * float(voxel_size)
 
 
 #: Skeleton points at least this share of the thickest one's thickness make up the trunk

@@ -84,3 +84,19 @@ def test_chest_lateral_is_the_long_axis_of_the_chest_section():
     assert chest_lateral(round_, np.zeros(3), 1.0, neck, np.array([0, 0, 1.0]), 100.0)[1] < 1.1
     empty = chest_lateral(np.zeros_like(occ), np.zeros(3), 1.0, neck, np.array([0, 0, 1.0]), 100.0)
     assert not np.any(empty[0]) and empty[1] == 1.0
+
+
+def test_voxels_near_matches_naive():
+    from hullskel.worker.rigid.joints import _voxels_near
+    from naive_rigid import voxels_near as naive_voxels_near
+
+    rng = np.random.default_rng(21)
+    origin = np.array([10.0, -4.0, 3.0])
+    for shape, fill in [((9, 7, 8), 0.4), ((12, 10, 6), 0.8), ((1, 5, 4), 1.0), ((3, 3, 3), 0.0)]:
+        occ = rng.random(shape) < fill
+        for _ in range(15):
+            centre = origin + rng.uniform(-6.0, 3.0 + 2.0 * max(shape), 3)
+            radius = float(rng.uniform(0.0, 8.0))
+            fast = _voxels_near(occ, origin, 2.0, centre, radius)
+            assert fast.shape[1] == 3
+            assert np.array_equal(fast, naive_voxels_near(occ, origin, 2.0, centre, radius))

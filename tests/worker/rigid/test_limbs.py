@@ -209,3 +209,106 @@ def test_given_starts_override_the_lowest_and_highest_points():
         for a in ("left_ankle", "right_ankle")
     )
     assert ends[1] < 20
+
+
+def test_radius_components_match_naive():
+    from hullskel.worker.rigid.limbs import radius_components
+    from naive_rigid import components
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(31)
+    clouds = [rng.uniform(0, s, (n, 3)) for n, s in [(1, 1.0), (2, 1.0), (60, 10.0), (200, 8.0)]]
+    clouds.append(np.repeat(rng.uniform(0, 5, (10, 3)), 3, axis=0))  # duplicates
+    for pts in clouds:
+        for r in (0.5, 1.5, 3.0):
+            fast = radius_components(pts, r)
+            pairs = cKDTree(pts).query_pairs(r, output_type="ndarray")
+            assert np.array_equal(fast, components(len(pts), pairs))
+            g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(pts),) * 2)
+            assert np.array_equal(fast, connected_components(g, directed=False)[1])
+    assert radius_components(np.zeros((0, 3)), 1.0).shape == (0,)
+
+
+def test_near_matches_naive():
+    from hullskel.worker.rigid.limbs import _near
+    from naive_rigid import near
+
+    rng = np.random.default_rng(32)
+    for _ in range(20):
+        pts = rng.uniform(0, 20, (150, 3))
+        path = rng.uniform(5, 15, (int(rng.integers(1, 40)), 3))
+        r = float(rng.uniform(0.5, 6.0))
+        assert np.array_equal(_near(pts, path, r), near(pts, path, r))
+    # points exactly at the radius (grid distances) are not within it
+    grid = np.stack(np.meshgrid(*[np.arange(5.0)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    assert np.array_equal(_near(grid, grid[:1], 2.0), near(grid, grid[:1], 2.0))
+    assert not _near(grid, np.zeros((0, 3)), 2.0).any()
+
+
+def test_hop_graph_is_the_coo_route_matrix():
+    from hullskel.worker.rigid.limbs import _HopGraph
+    from naive_rigid import hop_csr
+    from scipy.sparse.csgraph import dijkstra
+
+    rng = np.random.default_rng(33)
+    for n, k in [(80, 64), (200, 8), (5, 64)]:
+        pts = rng.uniform(0, 10, (n, 3))
+        pts[-1] = pts[0]  # a duplicate point
+        nbrs = neighbours(pts, 4.0, k=k)
+        graph = _HopGraph.of(nbrs, 1.5)
+        ref = hop_csr(nbrs, 1.5)
+        for blocked in (None, rng.random(n) < 0.2):
+            g = graph.csr(blocked)
+            want = ref
+            if blocked is not None:
+                coo = ref.tocoo()
+                keep = ~(blocked[coo.row] | blocked[coo.col])
+                want = type(ref)(
+                    (coo.data[keep], (coo.row[keep], coo.col[keep])), shape=ref.shape
+                ).tocsr()
+                want.sort_indices()
+            assert np.array_equal(g.indptr, want.indptr)
+            assert np.array_equal(g.indices, want.indices)
+            assert np.array_equal(g.data, want.data)
+            a = dijkstra(g, directed=False, indices=0, return_predecessors=True)
+            b = dijkstra(want, directed=False, indices=0, return_predecessors=True)
+            assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
+def test_resample_merge_matches_naive():
+    from naive_rigid import unique_cells
+
+    rng = np.random.default_rng(34)
+    for scale in (3.0, 40.0, 1e4):
+        pts = rng.uniform(-scale, scale, (300, 3))
+        pts = np.concatenate([pts, pts[:50] + 1e-3])  # near-duplicates in the same cells
+        # one-point polylines are kept as they are, so the merge alone is compared
+        out = resample_polylines([p[None] for p in pts], 1.0)
+        assert np.array_equal(out, unique_cells(pts, 1.0))
+
+
+def test_geodesic_arc_and_tips_match_naive():
+    from naive_rigid import arc_from_predecessors, tips
+
+    rng = np.random.default_rng(35)
+    for seed in range(4):
+        # a few random branches from a trunk, plus a detached blob (unreachable)
+        trunk = np.column_stack([np.zeros(30), np.zeros(30), np.arange(30.0)])
+        parts = [trunk]
+        for _ in range(3):
+            base = trunk[rng.integers(5, 25)]
+            d = rng.normal(size=3)
+            parts.append(base + np.arange(1, 15)[:, None] * d / np.linalg.norm(d))
+        parts.append(rng.uniform(100, 103, (6, 3)))
+        pts = np.concatenate(parts) + rng.normal(0, 0.05, (sum(len(p) for p in parts), 3))
+        nbrs = neighbours(pts, 3.0)
+        arc, pred = geodesic_from(pts, nbrs, 1.0, seed)
+        assert np.array_equal(arc, arc_from_predecessors(pts, pred, seed))
+        assert np.isinf(arc[-6:]).all()
+        for radius, apart in [(3.0, 6.0), (1.5, 2.0), (6.0, 0.5)]:
+            assert np.array_equal(
+                skeleton_tips(pts, arc, radius, apart), tips(pts, arc, radius, apart)
+            )
+    assert len(skeleton_tips(pts, np.full(len(pts), np.inf), 3.0, 6.0)) == 0

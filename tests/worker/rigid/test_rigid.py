@@ -468,3 +468,12 @@ def test_a_folded_knee_is_found_at_the_fold():
     # an extended leg: the first point at the length, as step_along
     straight = np.linspace([0.0, 0, 0], [0.0, 0, -900.0], 91)
     assert np.allclose(_step_folded(straight, hip, 430.0)[0], [0, 0, -430.0])
+
+
+def test_voxel_mean_is_numpys():
+    from hullskel.worker.rigid.skeleton import _mean_rows
+
+    rng = np.random.default_rng(41)
+    for n in (1, 2, 7, 1000, 50000):
+        xyz = rng.integers(0, 300, (n, 3)).astype(np.float64)
+        assert np.array_equal(_mean_rows(xyz), xyz.mean(axis=0))
