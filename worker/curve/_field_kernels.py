@@ -241,6 +241,31 @@ def normalise_masked(fx: np.ndarray, fy: np.ndarray, fz: np.ndarray, inside: np.
 
 
 @njit(cache=True)
+def _central_divergence(vectors, inside, z, y, x):
+    """Central-difference divergence at interior voxel ``(z, y, x)`` (all six neighbours
+    inside), else 0: the one formula both divergence kernels use."""
+    if not (
+        inside[z, y, x]
+        and inside[z, y, x - 1]
+        and inside[z, y, x + 1]
+        and inside[z, y - 1, x]
+        and inside[z, y + 1, x]
+        and inside[z - 1, y, x]
+        and inside[z + 1, y, x]
+    ):
+        return 0.0
+    d = (
+        vectors[z, y, x + 1, 0]
+        - vectors[z, y, x - 1, 0]
+        + vectors[z, y + 1, x, 1]
+        - vectors[z, y - 1, x, 1]
+        + vectors[z + 1, y, x, 2]
+        - vectors[z - 1, y, x, 2]
+    )
+    return 0.5 * d
+
+
+@njit(cache=True)
 def unit_divergence(vectors: np.ndarray, inside: np.ndarray) -> np.ndarray:
     """Divergence of the unit field by central differences, per voxel (eq. 3).
 
@@ -261,25 +286,7 @@ def unit_divergence(vectors: np.ndarray, inside: np.ndarray) -> np.ndarray:
     for z in range(1, nz - 1):
         for y in range(1, ny - 1):
             for x in range(1, nx - 1):
-                if not (
-                    inside[z, y, x]
-                    and inside[z, y, x - 1]
-                    and inside[z, y, x + 1]
-                    and inside[z, y - 1, x]
-                    and inside[z, y + 1, x]
-                    and inside[z - 1, y, x]
-                    and inside[z + 1, y, x]
-                ):
-                    continue
-                d = (
-                    vectors[z, y, x + 1, 0]
-                    - vectors[z, y, x - 1, 0]
-                    + vectors[z, y + 1, x, 1]
-                    - vectors[z, y - 1, x, 1]
-                    + vectors[z + 1, y, x, 2]
-                    - vectors[z - 1, y, x, 2]
-                )
-                out[z, y, x] = 0.5 * d
+                out[z, y, x] = _central_divergence(vectors, inside, z, y, x)
     return out
 
 
@@ -297,25 +304,7 @@ def unit_divergence_at(vectors, inside, pts, lo):
         x = pts[i, 2] - 1 + lo[2]
         if z < 1 or z >= nz - 1 or y < 1 or y >= ny - 1 or x < 1 or x >= nx - 1:
             continue
-        if not (
-            inside[z, y, x]
-            and inside[z, y, x - 1]
-            and inside[z, y, x + 1]
-            and inside[z, y - 1, x]
-            and inside[z, y + 1, x]
-            and inside[z - 1, y, x]
-            and inside[z + 1, y, x]
-        ):
-            continue
-        d = (
-            vectors[z, y, x + 1, 0]
-            - vectors[z, y, x - 1, 0]
-            + vectors[z, y + 1, x, 1]
-            - vectors[z, y - 1, x, 1]
-            + vectors[z + 1, y, x, 2]
-            - vectors[z - 1, y, x, 2]
-        )
-        out[z, y, x] = 0.5 * d
+        out[z, y, x] = _central_divergence(vectors, inside, z, y, x)
     return out
 
 

@@ -343,6 +343,11 @@ def test_divergence_is_central_difference_of_unit_field():
                     + ref[z + 1, y, x, 2] - ref[z - 1, y, x, 2]
                 )  # fmt: skip
     np.testing.assert_allclose(f.divergence, want, atol=1e-4)
+    # the grid-scanning kernel (the frozen bench copy's) gives the same central differences
+    from hullskel.worker.curve._field_kernels import unit_divergence
+
+    scan = unit_divergence(np.ascontiguousarray(ref, dtype=np.float32), occ)
+    np.testing.assert_allclose(scan, want, atol=1e-5)
     # the axis is a sink: the most negative divergence lies on it
     z, y, x = np.unravel_index(np.argmin(f.divergence), occ.shape)
     assert abs(x - (nx - 1) / 2) <= 0.5 and abs(y - (ny - 1) / 2) <= 0.5
