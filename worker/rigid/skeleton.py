@@ -383,9 +383,16 @@ def rigid_skeleton(
     seg = segment_skeleton(pts, torso_idx, up, height, spacing, tip_density, starts)
     warnings.extend(seg.warnings)
     if not seg.legs:
-        raise RigidError(
-            "linking", "no leg could be linked from the lowest skeleton points to the torso"
-        )
+        detail = "no leg could be linked from the lowest skeleton points to the torso"
+        if len(polylines or []) < 3:
+            # a curve skeleton of one or two pieces has lost its limbs: at low resolution a
+            # limb a few voxels thick leaves no curve of its own
+            detail += (
+                f" (the curve skeleton has {len(polylines or [])} piece(s) and no limbs; at "
+                f"{voxel:.3g} rig units a voxel, thin limbs drop out: a higher "
+                "params.resolution may help)"
+            )
+        raise RigidError("linking", detail)
     if height_given is None:
         # stature = the volume's extent along up (upright subjects). Tried and dropped: the
         # skeleton's spine plus shorter leg for bent subjects -- better on the bench's mocap

@@ -477,3 +477,23 @@ def test_voxel_mean_is_numpys():
     for n in (1, 2, 7, 1000, 50000):
         xyz = rng.integers(0, 300, (n, 3)).astype(np.float64)
         assert np.array_equal(_mean_rows(xyz), xyz.mean(axis=0))
+
+
+def test_a_skeleton_that_lost_its_limbs_says_to_raise_the_resolution():
+    """Arms up on a tall random subject at resolution 64 (35 mm voxels): the limbs are two
+    or three voxels thick and leave no curve, so no leg links. The error says why and what
+    to try, instead of only "no leg"."""
+    from hullskel.worker.params import PipelineError
+    from hullskel.worker.pipeline import run_frame
+
+    cap = make_capture("arms_up", n_cameras=7, seed=2168, subject="random")
+    try:
+        run_frame(cap.rig, cap.silhouettes, {"resolution": 64, "fit": False})
+    except PipelineError as exc:
+        assert exc.step == "rigid.linking"
+        assert "1 piece(s) and no limbs" in exc.detail and "params.resolution" in exc.detail
+    else:
+        pytest.skip("this frame no longer loses its limbs at resolution 64")
+    # at the default resolution the same frame has its limbs
+    res = run_frame(cap.rig, cap.silhouettes, {"fit": False})
+    assert set(res["joints"]) == set(JOINT_NAMES)
