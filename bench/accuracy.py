@@ -226,7 +226,9 @@ NOISE_PARTS = {
     "miss7": {"missing_limb": 1},
     "sil7": {"ragged": 1.5, "salt_pepper": 0.001, "holes": 3, "shadow": 1.0, "missing_limb": 1},
 }
-GROUPS = ("clean7", "noise7", "cams4", "distort8", "calib7", "mocap", "hard", *NOISE_PARTS)
+GROUPS = (
+    "clean7", "noise7", "cams4", "distort8", "calib7", "hands_up", "mocap", "hard", *NOISE_PARTS,
+)  # fmt: skip
 
 
 def frames(quick: bool, noise_parts: bool = False, split: str = "test") -> list[tuple[str, dict]]:
@@ -310,6 +312,18 @@ def frames(quick: bool, noise_parts: bool = False, split: str = "test") -> list[
                     )
                 )
     if not quick:
+        # hands above the head (issue 17's own group): the rule "head = highest point" and a
+        # hull that merges raised arms with the head are what this group tests
+        for seed in seeds:
+            for k, yaw in enumerate((0.0, 120.0)):
+                subj = None if seed == first else "random"
+                yaw = yaw if seed == first else 37.0 * (k + 2)
+                out.append(
+                    (
+                        "hands_up",
+                        dict(pose="arms_up", n_cameras=7, seed=seed, yaw_deg=yaw, subject=subj),
+                    )
+                )
         for clip in SPLITS[split]["mocap"]:
             for k in (0.3, 0.7):
                 out.append(
