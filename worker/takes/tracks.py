@@ -15,21 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from hullskel.worker.io.export import JOINT_NAMES
+from hullskel.worker.joint_set import SEGMENTS
 
 _IDX = {n: i for i, n in enumerate(JOINT_NAMES)}
 LEG_PAIRS = tuple((_IDX[f"left_{j}"], _IDX[f"right_{j}"]) for j in ("hip", "knee", "ankle"))
 ARM_PAIRS = tuple((_IDX[f"left_{j}"], _IDX[f"right_{j}"]) for j in ("shoulder", "elbow", "wrist"))
-# params.subject.segment_lengths name -> the joint pairs it is measured on (both sides averaged)
-SEGMENTS: dict[str, tuple[tuple[str, str], ...]] = {
-    "torso_neck": (("torso", "neck"),),
-    "neck_head": (("neck", "head"),),
-    "torso_hip": (("torso", "left_hip"), ("torso", "right_hip")),
-    "hip_knee": (("left_hip", "left_knee"), ("right_hip", "right_knee")),
-    "knee_ankle": (("left_knee", "left_ankle"), ("right_knee", "right_ankle")),
-    "neck_shoulder": (("neck", "left_shoulder"), ("neck", "right_shoulder")),
-    "shoulder_elbow": (("left_shoulder", "left_elbow"), ("right_shoulder", "right_elbow")),
-    "elbow_wrist": (("left_elbow", "left_wrist"), ("right_elbow", "right_wrist")),
-}
 DEFAULT_CUTOFF_HZ = 6.0  # Pose2Sim's and FreeMoCap's default
 DEFAULT_ORDER = 4
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hullskel.worker.joint_set import JOINT_NAMES
+from hullskel.worker.joint_set import JOINT_NAMES, segment_lengths_of
 from hullskel.worker.params import InputError, parse_params
 from hullskel.worker.rigid.fit import fit_body
 from hullskel.worker.rigid.fit.energy import make_views, render_mask, residuals
@@ -13,7 +13,6 @@ from hullskel.worker.rigid.fit.model import (
     N_PARAMS,
     N_PARAMS_FREE,
     BodyModel,
-    lengths_from_joints,
     limb_slice,
 )
 from hullskel.worker.rigid.fit.solve import FD_STEP, FD_STEP_FREE, _costs, jacobian
@@ -43,7 +42,7 @@ def walk():
 @pytest.fixture(scope="module")
 def capsule_world(walk):
     """The fit's own capsule body at the walk's true joints, rendered into the walk's rig."""
-    model = BodyModel(walk.joints, lengths_from_joints(walk.joints), 1750.0, walk.rig.up)
+    model = BodyModel(walk.joints, segment_lengths_of(walk.joints), 1750.0, walk.rig.up)
     sils = {c.name: render_mask(model, np.zeros(N_PARAMS), c) for c in walk.rig.cameras}
     return model, sils
 
@@ -67,7 +66,7 @@ def test_energy_is_near_zero_at_the_true_pose_and_grows_when_a_limb_moves(walk, 
 
 @pytest.mark.parametrize("n_params", [N_PARAMS, N_PARAMS_FREE])
 def test_batched_jacobian_matches_a_naive_one_parameter_at_a_time_twin(walk, n_params):
-    model = BodyModel(walk.joints, lengths_from_joints(walk.joints), 1750.0, walk.rig.up)
+    model = BodyModel(walk.joints, segment_lengths_of(walk.joints), 1750.0, walk.rig.up)
     views = make_views(walk.rig, walk.silhouettes, 0.25)
     rng = np.random.default_rng(0)
     theta = rng.normal(0.0, 0.05, n_params)
@@ -86,7 +85,7 @@ def test_batched_jacobian_matches_a_naive_one_parameter_at_a_time_twin(walk, n_p
 
 def test_fit_from_a_perturbed_start_recovers_the_true_pose(walk):
     truth = walk.joints
-    L = lengths_from_joints(truth)
+    L = segment_lengths_of(truth)
     model = BodyModel(truth, L, 1750.0, walk.rig.up)
     rng = np.random.default_rng(1)
     theta = rng.normal(0.0, 0.12, N_PARAMS)
@@ -109,7 +108,7 @@ def test_a_left_right_swapped_start_gets_fixed(walk):
     for j in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist"):
         swapped[f"left_{j}"], swapped[f"right_{j}"] = truth[f"right_{j}"], truth[f"left_{j}"]
     assert not _left_right_ok(swapped, truth)
-    L = lengths_from_joints(truth)
+    L = segment_lengths_of(truth)
     f = fit_body(walk.rig, walk.silhouettes, swapped, 1750.0, None, L, walk.rig.up)
     assert f.hypothesis != "rigid"
     assert _left_right_ok(f.joints, truth)
@@ -147,7 +146,7 @@ def test_pipeline_runs_the_fit_by_default_and_fit_false_gives_the_rigid_answer()
 def test_the_compiled_image_residuals_match_their_numpy_twin(walk):
     from hullskel.worker.rigid.fit.energy import image_residuals, image_residuals_numpy
 
-    model = BodyModel(walk.joints, lengths_from_joints(walk.joints), 1750.0, walk.rig.up)
+    model = BodyModel(walk.joints, segment_lengths_of(walk.joints), 1750.0, walk.rig.up)
     rng = np.random.default_rng(2)
     theta = rng.normal(0.0, 0.2, (3, N_PARAMS))
     pose = model.pose(theta)
@@ -195,7 +194,7 @@ def test_the_analytic_jacobian_matches_finite_differences_off_the_seams(distorti
     from hullskel.worker.rigid.fit.jacobian import residuals_and_jacobian
 
     cap = make_capture("walk", n_cameras=7, seed=3, distortion=distortion)
-    model = BodyModel(cap.joints, lengths_from_joints(cap.joints), 1750.0, cap.rig.up)
+    model = BodyModel(cap.joints, segment_lengths_of(cap.joints), 1750.0, cap.rig.up)
     rng = np.random.default_rng(5)
     h = np.r_[np.full(3, 1e-2), np.full(n_params - 3, 1e-5)]
     for scale in (0.25, 0.5):
@@ -222,7 +221,7 @@ def test_the_analytic_jacobian_matches_finite_differences_off_the_seams(distorti
 
 def test_the_compiled_kinematics_match_their_numpy_twin(walk):
     model = BodyModel(
-        walk.joints, lengths_from_joints(walk.joints), 1750.0, walk.rig.up,
+        walk.joints, segment_lengths_of(walk.joints), 1750.0, walk.rig.up,
         np.linspace(0.8, 1.2, 22),
     )  # fmt: skip
     rng = np.random.default_rng(4)
@@ -245,7 +244,7 @@ def test_the_compiled_kinematics_match_their_numpy_twin(walk):
     free = np.r_[th, np.zeros(N_PARAMS_FREE - N_PARAMS)]
     np.testing.assert_allclose(model.pose(free).joints, model.pose(th).joints, atol=1e-12)
     s = np.linspace(-0.3, 0.3, N_PARAMS_FREE - N_PARAMS)
-    got = lengths_from_joints(model.joints_dict(np.r_[th, s]))
+    got = segment_lengths_of(model.joints_dict(np.r_[th, s]))
     want = model.lengths_at(np.r_[th, s])
     for i, name in enumerate(LENGTH_PARAMS):
         assert want[name] == pytest.approx(model.lengths[name] * (1 + s[i]), rel=1e-12)
@@ -256,7 +255,7 @@ def test_the_compiled_kinematics_match_their_numpy_twin(walk):
 
 def test_analytic_and_finite_difference_fits_agree(walk):
     truth = walk.joints
-    L = lengths_from_joints(truth)
+    L = segment_lengths_of(truth)
     model = BodyModel(truth, L, 1750.0, walk.rig.up)
     rng = np.random.default_rng(7)
     theta = rng.normal(0.0, 0.1, N_PARAMS)
@@ -280,7 +279,7 @@ def test_pruning_far_behind_hypotheses_leaves_the_answer(walk):
     swapped = dict(truth)
     for j in ("shoulder", "elbow", "wrist"):
         swapped[f"left_{j}"], swapped[f"right_{j}"] = truth[f"right_{j}"], truth[f"left_{j}"]
-    L = lengths_from_joints(truth)
+    L = segment_lengths_of(truth)
     a, b = (
         fit_body(walk.rig, walk.silhouettes, swapped, 1750.0, None, L, walk.rig.up, prune=p)
         for p in (False, True)
@@ -309,7 +308,7 @@ def test_an_extra_start_at_the_truth_wins_over_a_bad_rigid_start(walk):
     """``extra_starts`` (e.g. a take's previous frame) is one more hypothesis: from far off
     starts the labelling hypotheses end in a worse minimum; the true pose wins."""
     truth = walk.joints
-    L = lengths_from_joints(truth)
+    L = segment_lengths_of(truth)
     model = BodyModel(truth, L, 1750.0, walk.rig.up)
     theta = np.zeros(N_PARAMS)
     for k in range(4):  # every limb swung far off, beyond what a few iterations undo
@@ -340,7 +339,7 @@ def test_free_lengths_are_measured_from_the_silhouettes(walk, capsule_world):
     without, the given lengths stand."""
     model, sils = capsule_world
     truth = walk.joints
-    L = lengths_from_joints(truth)
+    L = segment_lengths_of(truth)
     off = {"hip_knee": 1.1, "knee_ankle": 1.1, "shoulder_elbow": 0.88, "elbow_wrist": 0.88}
     prior = {k: v * off.get(k, 1.0) for k, v in L.items()}
     fits = {
@@ -354,7 +353,7 @@ def test_free_lengths_are_measured_from_the_silhouettes(walk, capsule_world):
     assert fits[False].lengths == pytest.approx(prior, rel=1e-12)
     e_fixed, e_free = (_mpjpe(fits[f].joints, truth) for f in (False, True))
     assert e_free < 20.0 and e_free < 0.6 * e_fixed, (e_fixed, e_free)
-    measured = lengths_from_joints(fits[True].joints)
+    measured = segment_lengths_of(fits[True].joints)
     for k, v in fits[True].lengths.items():
         assert measured[k] == pytest.approx(v, rel=1e-6), k
 
@@ -362,7 +361,7 @@ def test_free_lengths_are_measured_from_the_silhouettes(walk, capsule_world):
 def test_the_compiled_priors_match_their_numpy_twin(walk):
     from hullskel.worker.rigid.fit.energy import prior_residuals, prior_residuals_numpy
 
-    model = BodyModel(walk.joints, lengths_from_joints(walk.joints), 1750.0, walk.rig.up)
+    model = BodyModel(walk.joints, segment_lengths_of(walk.joints), 1750.0, walk.rig.up)
     rng = np.random.default_rng(6)
     for n_params in (N_PARAMS, N_PARAMS_FREE):
         theta = rng.normal(0.0, 0.8, (32, n_params))  # far enough to violate every limit
@@ -386,12 +385,12 @@ def test_the_pipeline_fits_lengths_unless_the_subject_gives_them():
     given = {k: round(v * 1.05, 1) for k, v in free["fit"]["lengths"].items()}
     held = run_frame(rig, sils, {"resolution": 48, "subject": {"segment_lengths": given}})
     assert held["fit"]["lengths"] == pytest.approx(given, rel=1e-4)
-    measured = lengths_from_joints({k: np.asarray(v) for k, v in held["joints"].items()})
+    measured = segment_lengths_of({k: np.asarray(v) for k, v in held["joints"].items()})
     assert measured == pytest.approx(given, rel=1e-4)
     # free: the lengths of the fitted joints, no longer all one stature's priors
     per_h = [free["fit"]["lengths"][k] / LENGTH_RATIOS[k] for k in LENGTH_PARAMS]
     assert max(per_h) > 1.01 * min(per_h), per_h
-    measured = lengths_from_joints({k: np.asarray(v) for k, v in free["joints"].items()})
+    measured = segment_lengths_of({k: np.asarray(v) for k, v in free["joints"].items()})
     assert measured == pytest.approx(free["fit"]["lengths"], rel=1e-3)
 
 
@@ -407,7 +406,7 @@ def test_the_fused_normal_equations_match_those_of_the_materialised_jacobian(wal
     from hullskel.worker.rigid.fit.jacobian import normal_equations, residuals_and_jacobian
     from hullskel.worker.rigid.fit.solve import HUBER_PX, _huber, _normal_equations
 
-    model = BodyModel(walk.joints, lengths_from_joints(walk.joints), 1750.0, walk.rig.up)
+    model = BodyModel(walk.joints, segment_lengths_of(walk.joints), 1750.0, walk.rig.up)
     rng = np.random.default_rng(7)
     for scale in (0.25, 0.5):
         views = make_views(walk.rig, walk.silhouettes, scale)
@@ -433,7 +432,7 @@ def test_the_packed_image_residuals_match_the_per_view_ones(walk):
     for the capsules they leave)."""
     from hullskel.worker.rigid.fit.energy import image_residuals
 
-    model = BodyModel(walk.joints, lengths_from_joints(walk.joints), 1750.0, walk.rig.up)
+    model = BodyModel(walk.joints, segment_lengths_of(walk.joints), 1750.0, walk.rig.up)
     rng = np.random.default_rng(8)
     theta = rng.normal(0.0, 0.2, (3, N_PARAMS))
     fd = np.vstack([theta[:1], theta[:1] + np.diag(FD_STEP)])

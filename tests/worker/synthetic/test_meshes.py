@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from hullskel.worker.hull.camera import Camera as RigCamera
-from hullskel.worker.joint_set import BONES, JOINT_NAMES
+from hullskel.worker.joint_set import BONES, JOINT_NAMES, segment_lengths_of
 from hullskel.worker.synthetic._common import _rot_z
 from hullskel.worker.synthetic.body import Subject
-from hullskel.worker.synthetic.meshes import data_available, mesh_capture, segment_lengths
+from hullskel.worker.synthetic.meshes import data_available, mesh_capture
 from hullskel.worker.synthetic.meshes import vlasic as vl
 from hullskel.worker.synthetic.meshes.geom import boundary_edge_count, points_in_mesh
 from hullskel.worker.synthetic.meshes.mesh_render import (
@@ -272,7 +272,7 @@ def test_mesh_capture_like_make_capture():
     assert cap.rig.names == [f"cam{i}" for i in range(1, 8)]
     assert set(cap.joints) == set(JOINT_NAMES)
     assert set(cap.truth["segment_lengths"]) == set(Subject().segment_lengths())
-    assert cap.truth["segment_lengths"] == pytest.approx(segment_lengths(cap.joints))
+    assert cap.truth["segment_lengths"] == pytest.approx(segment_lengths_of(cap.joints))
     hm = 0.5 * (cap.joints["left_hip"] + cap.joints["right_hip"])
     assert np.abs(hm[:2]).max() < 1e-6  # centred on the ring's axis
     for c in cap.rig.cameras:  # whole body in view; every truth joint inside every mask

@@ -625,24 +625,3 @@ def _pose_kernel(th, cvec, cbasis, cdirs, clen):  # pragma: no cover - compiled
                     A[b, c0 + 2, i] = J[b, j3, i] + 0.012 * H * u2[i]
                     Bc[b, c0 + 2, i] = J[b, j3, i] + 0.09 * H * u2[i]
     return J, A, Bc, frames, twist, dirs
-
-
-def lengths_from_joints(joints: dict[str, np.ndarray]) -> dict[str, float]:
-    """The eight segment lengths measured on 15 joints (left and right averaged)."""
-
-    def d(a: str, b: str) -> float:
-        return float(np.linalg.norm(np.asarray(joints[a]) - np.asarray(joints[b])))
-
-    def both(a: str, b: str) -> float:
-        return 0.5 * (d(f"left_{a}", f"left_{b}") + d(f"right_{a}", f"right_{b}"))
-
-    return {
-        "torso_neck": d("torso", "neck"),
-        "neck_head": d("neck", "head"),
-        "torso_hip": 0.5 * (d("torso", "left_hip") + d("torso", "right_hip")),
-        "hip_knee": both("hip", "knee"),
-        "knee_ankle": both("knee", "ankle"),
-        "neck_shoulder": 0.5 * (d("neck", "left_shoulder") + d("neck", "right_shoulder")),
-        "shoulder_elbow": both("shoulder", "elbow"),
-        "elbow_wrist": both("elbow", "wrist"),
-    }

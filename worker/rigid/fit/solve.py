@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from hullskel.worker.joint_set import JOINT_NAMES
+from hullskel.worker.joint_set import JOINT_NAMES, segment_lengths_of
 from hullskel.worker.rigid.fit.energy import (
     View,
     bilinear,
@@ -50,7 +50,6 @@ from hullskel.worker.rigid.fit.model import (
     N_PARAMS_FREE,
     SCALED,
     BodyModel,
-    lengths_from_joints,
 )
 from numba import njit
 
@@ -548,7 +547,7 @@ def fit_body(
     rel_stop = REL_STOP_FD if jacobian == "fd" else REL_STOP
     t0 = time.perf_counter()
     up = np.asarray(rig.up if up is None else up, dtype=np.float64)
-    L = dict(lengths) if lengths else lengths_from_joints(start)
+    L = dict(lengths) if lengths else segment_lengths_of(start)
     # each level from the images (a coarse mask made from the fine one's is biased by the
     # double rounding: +20 % coarse energy, enough to reorder hypotheses)
     halves: dict = {}  # the half-resolution resize, shared by the two levels

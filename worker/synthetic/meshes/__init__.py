@@ -25,5 +25,4 @@ from hullskel.worker.synthetic.meshes.capture import (  # noqa: F401 - the packa
     makehuman,
     mesh_capture,
     pose_mesh,
-    segment_lengths,
 )

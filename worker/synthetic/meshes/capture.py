@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from hullskel.worker.hull.camera import Rig
 from hullskel.worker.io.capture import write_capture
-from hullskel.worker.joint_set import BONES, JOINT_NAMES
+from hullskel.worker.joint_set import BONES, JOINT_NAMES, segment_lengths_of
 from hullskel.worker.synthetic._common import _rot_z
 from hullskel.worker.synthetic.body import Subject, body_from_joints
 from hullskel.worker.synthetic.meshes import deepmimic as dmm
@@ -78,28 +78,6 @@ def data_available(family: str) -> bool:
     if family == "vlasic":
         return vlasic.DATA.is_dir() and bool(vlasic.frames())
     raise ValueError(f"unknown mesh family {family!r}; one of {FAMILIES}")
-
-
-def segment_lengths(joints: dict[str, np.ndarray]) -> dict[str, float]:
-    """API.md's ``subject.segment_lengths`` measured on a skeleton (mm; left/right averaged)."""
-    J = {k: np.asarray(v, dtype=np.float64) for k, v in joints.items()}
-
-    def d(a: str, b: str) -> float:
-        return float(np.linalg.norm(J[a] - J[b]))
-
-    def both(a: str, b: str) -> float:
-        return 0.5 * (d(f"left_{a}", f"left_{b}") + d(f"right_{a}", f"right_{b}"))
-
-    return {
-        "torso_neck": d("torso", "neck"),
-        "neck_head": d("neck", "head"),
-        "torso_hip": 0.5 * (d("torso", "left_hip") + d("torso", "right_hip")),
-        "hip_knee": both("hip", "knee"),
-        "knee_ankle": both("knee", "ankle"),
-        "neck_shoulder": 0.5 * (d("neck", "left_shoulder") + d("neck", "right_shoulder")),
-        "shoulder_elbow": both("shoulder", "elbow"),
-        "elbow_wrist": both("elbow", "wrist"),
-    }
 
 
 @dataclass(frozen=True, eq=False)
@@ -262,7 +240,7 @@ def mesh_capture(
             joint_names=list(JOINT_NAMES),
             joints={k: [float(x) for x in J[k]] for k in JOINT_NAMES},
             bones=[list(b) for b in BONES],
-            segment_lengths=segment_lengths(J),
+            segment_lengths=segment_lengths_of(J),
         )
     for k, v in list(truth.items()):  # JSON-safe (numpy scalars and lists from the loaders)
         if isinstance(v, np.generic):
