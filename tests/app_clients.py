@@ -4,6 +4,8 @@ throw many requests at the API without a live server."""
 from __future__ import annotations
 
 import contextlib
+import json
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -24,3 +26,29 @@ def thread_app_client(data_dir: Path, job_fn: str, **settings: Any) -> Iterator[
     with TestClient(app, raise_server_exceptions=False) as client:
         until(lambda: client.get("/readyz").status_code == 200, what="ready")
         yield client
+
+
+PROBLEM = "application/problem+json"
+
+
+def problem(r, status: int, *words: str, loc: list | None = None) -> dict:
+    """The problem+json body of ``r``, checked: its status, every word somewhere in it, and
+    an error whose ``loc`` starts with ``loc``."""
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"].startswith(PROBLEM)
+    body = r.json()
+    for w in words:
+        assert w in json.dumps(body), (w, body)
+    if loc is not None:
+        assert any(e["loc"][: len(loc)] == loc for e in body["errors"]), body
+    return body
+
+
+def done(client: TestClient, job_id: str, timeout: float = 300) -> dict:
+    """The job once it has ended (long-polls of 10 s), or AssertionError after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = client.get(f"/v1/jobs/{job_id}", params={"wait": 10}).json()
+        if job["status"] in ("succeeded", "failed", "cancelled"):
+            return job
+    raise AssertionError(f"job {job_id} not done after {timeout} s")

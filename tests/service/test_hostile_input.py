@@ -6,18 +6,16 @@ from __future__ import annotations
 import base64
 import json
 import struct
-import time
 import zlib
 
 import cv2
 import numpy as np
 import pytest
-from app_clients import thread_app_client
+from app_clients import PROBLEM, done, problem, thread_app_client
 from service_fakes import box_rig, box_silhouettes
 
 RIG = box_rig()
 PNGS = box_silhouettes(RIG)
-PROBLEM = "application/problem+json"
 
 
 @pytest.fixture(scope="module")
@@ -48,26 +46,6 @@ def post(client, pngs=None, rig=RIG, params=None, files=None, data=None):
     return client.post(
         "/v1/jobs", data=data, files=files if files is not None else files_of(pngs or PNGS)
     )
-
-
-def problem(r, status, *words, loc=None):
-    assert r.status_code == status, r.text
-    assert r.headers["content-type"].startswith(PROBLEM)
-    body = r.json()
-    for w in words:
-        assert w in json.dumps(body), (w, body)
-    if loc is not None:
-        assert any(e["loc"][: len(loc)] == loc for e in body["errors"]), body
-    return body
-
-
-def done(client, job_id, timeout=180):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        job = client.get(f"/v1/jobs/{job_id}", params={"wait": 10}).json()
-        if job["status"] in ("succeeded", "failed", "cancelled"):
-            return job
-    raise AssertionError(f"job {job_id} not done after {timeout} s")
 
 
 def png(img) -> bytes:

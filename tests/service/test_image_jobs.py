@@ -9,19 +9,17 @@ import base64
 import json
 import struct
 import sys
-import time
 
 import cv2
 import numpy as np
 import pytest
-from app_clients import thread_app_client
+from app_clients import done, problem, thread_app_client
 from hullskel.worker.takes import image_input
 from service_fakes import box_rig, box_silhouettes
 from video_models import DEMO, needs_demo, needs_models, require_models  # noqa: F401
 
 RIG = box_rig()
 PNGS = box_silhouettes(RIG)
-PROBLEM = "application/problem+json"
 
 
 @pytest.fixture(scope="module")
@@ -69,26 +67,6 @@ def post(client, images=None, rig=RIG, params=None, files=None):
     params = params if params is not None else {"resolution": 32}
     data = {"rig": json.dumps(rig), "params": json.dumps(params)}
     return client.post("/v1/jobs", data=data, files=files)
-
-
-def problem(r, status, *words, loc=None):
-    assert r.status_code == status, r.text
-    assert r.headers["content-type"].startswith(PROBLEM)
-    body = r.json()
-    for w in words:
-        assert w in json.dumps(body), (w, body)
-    if loc is not None:
-        assert any(e["loc"][: len(loc)] == loc for e in body["errors"]), body
-    return body
-
-
-def done(client, job_id, timeout=300):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        job = client.get(f"/v1/jobs/{job_id}", params={"wait": 10}).json()
-        if job["status"] in ("succeeded", "failed", "cancelled"):
-            return job
-    raise AssertionError(f"job {job_id} not done after {timeout} s")
 
 
 # --------------------------------------------------------------------------- headers
