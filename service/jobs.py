@@ -79,6 +79,8 @@ class JobManager:
         self._finishing: set[str] = set()
         self._broken: list[tuple[str, _Running]] = []
         self._stopping = False
+        # Set by stop() first: no new dispatches while the running jobs are let finish.
+        self._draining = False
         self._loop: asyncio.AbstractEventLoop | None = None
         self._waiters: dict[str, asyncio.Event] = {}
         self._avg_job_s = 2.0
@@ -98,7 +100,7 @@ class JobManager:
     # ------------------------------------------------------------------ lifecycle
     @property
     def ready(self) -> bool:
-        return bool(self.executor.ready) and not self._stopping
+        return bool(self.executor.ready) and not (self._stopping or self._draining)
 
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
@@ -111,9 +113,37 @@ class JobManager:
         self._thread.start()
 
     def stop(self) -> None:
+        """Drain, then stop: nothing new is dispatched, the running jobs get up to
+        ``settings.drain_s`` to finish and store their results (a deploy or ``podman stop``
+        then costs no recomputation), and whatever still runs after that is stopped and left
+        ``running`` in the store, so the next start requeues it, as after a crash. Queued jobs
+        stay queued."""
         with self._cond:
+            self._draining = True
+            self._cond.notify_all()
+            running = len(self._inflight)
+            deadline = time.monotonic() + self.settings.drain_s
+            if running:
+                log.info(
+                    "draining: %d running jobs get up to %.0f s to finish",
+                    running,
+                    self.settings.drain_s,
+                )
+            while self._inflight or self._finishing:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._cond.wait(timeout=min(left, 0.5))
+            left_running = len(self._inflight)
             self._stopping = True
             self._cond.notify_all()
+        if left_running:
+            log.warning(
+                "stopping with %d jobs still running: they run again at the next start",
+                left_running,
+            )
+        elif running:
+            log.info("drained: every running job finished")
         try:
             self.executor.shutdown()
         except Exception:  # noqa: BLE001
@@ -137,10 +167,12 @@ class JobManager:
 
     def _dispatch_once(self) -> None:
         with self._cond:
-            while (
-                not self._stopping
-                and not self._broken
-                and (len(self._inflight) >= self.executor.capacity or not self.executor.ready)
+            while not self._stopping and (
+                self._draining  # stop() is letting the running jobs finish: dispatch nothing
+                or (
+                    not self._broken
+                    and (len(self._inflight) >= self.executor.capacity or not self.executor.ready)
+                )
             ):
                 self._cond.wait(timeout=1.0)
             if self._stopping:
@@ -272,6 +304,7 @@ class JobManager:
         finally:
             with self._cond:
                 self._finishing.discard(job_id)
+                self._cond.notify_all()  # a draining stop() waits for this
 
     def _on_outcome(self, job_id: str, running: _Running, future: Any) -> None:
         with self._cond:

@@ -30,6 +30,12 @@ class Settings(BaseSettings):
     )
     max_body_bytes: int = Field(64 * 1024 * 1024, ge=1024)
     max_wait_s: float = 30.0
+    drain_s: float = Field(
+        20.0,
+        ge=0,
+        description="on SIGTERM, seconds the running jobs get to finish before the workers "
+        "stop (the rest run again at the next start; queued jobs stay queued)",
+    )
     max_attempts: int = Field(
         2, ge=1, description="runs of a job whose worker died, retry included"
     )

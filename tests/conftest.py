@@ -26,6 +26,9 @@ FAKE_ENV = {
     "HULLSKEL_MAX_QUEUE": "8",
     "HULLSKEL_MAX_BODY_BYTES": str(2 * 1024 * 1024),
     "HULLSKEL_LOG_JSON": "true",
+    # stop at once on SIGTERM, as before the drain (tests/service/test_service_durability.py
+    # tests the drain with its own values): a fake job left held must not slow teardown
+    "HULLSKEL_DRAIN_S": "0",
     "PYTHONPATH": str(TESTS),  # the fake job functions; hullskel itself is installed
 }
 PIPELINE_MODULES = (
