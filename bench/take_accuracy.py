@@ -51,14 +51,15 @@ def _png(mask: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def _bodies(family: str, clip: str, span: tuple[float, float], split: str):
-    """(frames per second, [(vertices/faces or generator body, truth joints)]) of the span."""
+def _bodies(family: str, clip: str, span: tuple[float, float], split: str, step: int = 1):
+    """(frames per second, [(vertices/faces or generator body, truth joints)]) of the span,
+    every ``step``-th frame (a slower camera on the same motion)."""
     from hullskel.worker.synthetic.meshes.capture import deepmimic_clip
 
     dm = deepmimic_clip(clip)
     n = len(dm)
-    ks = range(int(round(span[0] * (n - 1))), int(round(span[1] * (n - 1))) + 1)
-    fps = 1.0 / float(np.median(dm.dt))
+    ks = range(int(round(span[0] * (n - 1))), int(round(span[1] * (n - 1))) + 1, step)
+    fps = 1.0 / float(np.median(dm.dt)) / step
     out = []
     if family == "generator":
         from hullskel.worker.synthetic.body import posed_body
@@ -102,11 +103,13 @@ def _bounds(family: str, item) -> tuple[np.ndarray, np.ndarray]:
     return V.min(0), V.max(0)
 
 
-def make_take(family: str, clip: str, span: tuple[float, float], split: str, seed: int):
+def make_take(
+    family: str, clip: str, span: tuple[float, float], split: str, seed: int, step: int = 1
+):
     """(fps, rig, [(name, pngs, truth)]): the span's frames on one rig framing all of them."""
     from hullskel.worker.synthetic.rigs import framed_rig
 
-    fps, items = _bodies(family, clip, span, split)
+    fps, items = _bodies(family, clip, span, split, step)
     mid = items[len(items) // 2][1]
     c = 0.5 * (mid["left_hip"] + mid["right_hip"])
     shift = np.array([-c[0], -c[1], 0.0])
@@ -150,6 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--clips", help="comma-separated DeepMimic clips (default: the split's hard)")
     ap.add_argument("--family", choices=(*FAMILIES, "all"), default="all")
     ap.add_argument("--span", default="0.35:0.65", help="fractions of each clip: start:stop")
+    ap.add_argument(
+        "--step", type=int, default=1, help="every step-th frame of the clip (a slower camera)"
+    )
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--params", help="extra params JSON (e.g. '{\"fit\": false}')")
     ap.add_argument("--json", help="write the per-frame figures here")
@@ -175,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     for fam in fams:
         for clip in clips:
             t0 = time.perf_counter()
-            fps, rig, frames = make_take(fam, clip, span, args.split, seed)
+            fps, rig, frames = make_take(fam, clip, span, args.split, seed, args.step)
             rig_json = rig.to_dict()
             prig = parse_rig(rig_json)
             single, ms = {}, []
@@ -217,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         return f"{ok.mean():.1f} / {np.median(ok):.1f} / {ok.max():.0f}"
 
     print(
-        f"\n{args.split} split, span {args.span}, resolution {args.resolution}, params "
+        f"\n{args.split} split, span {args.span}, step {args.step}, resolution {args.resolution}, params "
         f"{json.dumps(params)}; strict MPJPE mm, mean / median / worst frame; left/right share"
     )
     print("| family | clip | frames | single frames | as a take | l/r single | l/r take | ms |")

@@ -48,3 +48,16 @@ def test_accuracy_bench_quick_runs():
     pytest.importorskip("skimage")
     out = _run("accuracy.py", "--quick", "--skeleton", "ours", "--resolution", "64")
     assert "MPJPE mm per group" in out and "rigid stage on ours" in out
+
+
+def test_take_accuracy_bench_runs(tmp_path):
+    if not (ROOT.parent / "shared" / "data").is_dir():
+        pytest.skip("the DeepMimic clips sit in ../shared beside the repo")
+    out = _run(
+        "take_accuracy.py",
+        "--split", "dev", "--clips", "crawl", "--family", "generator",
+        "--span", "0.5:0.52", "--resolution", "64", "--json", str(tmp_path / "t.json"),
+    )  # fmt: skip
+    # a take of 2+ frames, scored single and as a take
+    assert "| generator | crawl |" in out and "| all | all |" in out, out
+    assert "failed" not in out.split("| all | all |")[1], out

@@ -137,9 +137,13 @@ def consistent_left_right(
 
 
 # A frame whose fit energy (the result's ``fit.energy``) is above this many times the take's
-# median is flagged.  On the real capture the frames the fit got right sit at 8-11 and the
-# wrong ones at 16-27 (the median 10.9); 1.3-1.5 gave the same take, 1.8 let wrong ones in.
-ENERGY_RATIO = 1.5
+# median is flagged.  Good frames' energies vary with the pose: in the dev split's hard takes
+# (bench/take_accuracy.py --split dev, 60 and 15 fps) frames within 60 mm of the truth reach
+# 1.53x the take's median at p90 and 2.56x at p99, so 1.5 flagged (and bridged, worse than
+# their own joints) one good frame in ten: 2.0 took those takes from 40.4 / 37.7 mm to 37.2 /
+# 33.4.  On the real capture every frame of today's fit is within 1.29x (nothing flagged at
+# 1.5 or 2.0); an older fit's wrong frames there sat at 1.5-2.5x.
+ENERGY_RATIO = 2.0
 # A frame whose joints are, by their median over the 15, further than this share of the
 # subject's size (:func:`body_size`) from the median of its neighbours is flagged.
 DISAGREE_FRACTION = 0.1
