@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import logging
 import sys
@@ -200,7 +201,7 @@ def log_access_mode(settings: Settings, keys: KeyRing) -> None:
 def create_app(settings: Settings | None = None, executor: Any = None) -> FastAPI:
     """The service.  ``executor`` replaces the one ``settings`` would build (tests, Dask)."""
     from hullskel.service.routes import health, job_views, jobs, rigs, takes, viewer
-    from hullskel.service.takes import TakeStore
+    from hullskel.service.takes import TakeStore, dispatch_params
     from hullskel.worker.executors import make_executor
 
     settings = settings or Settings()
@@ -221,6 +222,7 @@ def create_app(settings: Settings | None = None, executor: Any = None) -> FastAP
     async def lifespan(app: FastAPI):
         log_access_mode(settings, keys)
         app.state.takes = TakeStore(store)  # the take tables, on the store's connection
+        manager.dispatch_params = functools.partial(dispatch_params, app.state.takes, store)
         manager.start(asyncio.get_running_loop())
         try:
             yield

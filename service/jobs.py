@@ -87,6 +87,9 @@ class JobManager:
         self._queued = 0
         self._thread: threading.Thread | None = None
         self.start_error: str | None = None
+        # Set by the app: a job's params as it goes to a worker (a take frame's fit start
+        # from the frames done by then, ``takes.dispatch_params``); the stored ones stay.
+        self.dispatch_params: Any = None
         # Results that could not be stored (disk full, read-only): retried, never dropped.
         self._unstored: dict[str, tuple[_Running, dict, float]] = {}
         # Inputs of jobs submitted by this process, kept in memory once they are on disk so
@@ -224,6 +227,11 @@ class JobManager:
                 job_id, 500, "Job inputs lost", f"{type(exc).__name__}: {exc}", "inputs-lost"
             )
             return
+        if self.dispatch_params is not None:
+            try:
+                params = self.dispatch_params(job_id, params)
+            except Exception:  # noqa: BLE001 - a missing extra start must not fail the job
+                log.exception("dispatch params failed", extra={"job_id": job_id})
         payload = {
             "kind": params.get("kind", "full"),
             "rig": rig,

@@ -14,9 +14,10 @@ arithmetic; this module stores and orchestrates):
   succeeded, their median segment lengths (the fit's own where it reports them) are frozen
   and given to every later frame's job as ``params.subject.segment_lengths``.  Frames
   submitted before that ran without them; each frame says whether it had them.
-- **previous pose**: a frame whose previous slot has succeeded when it is sent gets that
-  frame's joints as ``params.fit_start``, one more start for the body fit
-  (:func:`frame_job_params`).
+- **previous pose**: a frame gets the joints of the nearest earlier frame (within 0.07 s)
+  that has succeeded as ``params.fit_start``, one more start for the body fit: when it is
+  sent (:func:`frame_job_params`) or, failing that, when it is dispatched to a worker
+  (:func:`dispatch_params`).
 - **flagged frames**: a frame whose fit energy is far above the take's, or whose pose jumps
   away from its neighbours', is flagged in the tracks, bridged from the trusted frames around
   it and kept out of the filter (``tracks.take_tracks``).
@@ -175,6 +176,26 @@ class TakeStore:
     def frame_by_job(self, take_id: str, job_id: str) -> dict | None:
         rows = self._store.query(
             "SELECT * FROM take_frames WHERE take_id = ? AND job_id = ?", (take_id, job_id)
+        )
+        return dict(rows[0]) if rows else None
+
+    def frames_between(self, take_id: str, first: int, last: int) -> list[dict]:
+        """The take's frames in slots ``first..last``, the latest first."""
+        return [
+            dict(r)
+            for r in self._store.query(
+                "SELECT * FROM take_frames WHERE take_id = ? AND slot BETWEEN ? AND ? "
+                "ORDER BY slot DESC",
+                (take_id, first, last),
+            )
+        ]
+
+    def take_of_job(self, job_id: str) -> dict | None:
+        """``{id, fps, slot}`` of the take frame a job computes, None for a job of no take."""
+        rows = self._store.query(
+            "SELECT t.id AS id, t.fps AS fps, f.slot AS slot FROM take_frames f "
+            "JOIN takes t ON t.id = f.take_id WHERE f.job_id = ?",
+            (job_id,),
         )
         return dict(rows[0]) if rows else None
 
@@ -385,28 +406,50 @@ def frame_params(take: dict, given: Any, previous: dict | None = None) -> tuple[
     return params, held
 
 
-def previous_joints(takes: TakeStore, store: Any, take: dict, slot: int) -> dict | None:
-    """The joints of the frame in ``slot - 1`` when it has succeeded with all 15, else None.
+#: How far back a frame's fit may take its extra start from (at least the slot just before):
+#: on the dev split's hard takes at 60 fps (``bench/take_accuracy.py``), a start from 2 or 4
+#: frames back gave 36.4 / 35.5 mm, from the frame just before 37.2, and none 49.4.
+START_MAX_AGE_S = 0.07
 
-    Only the slot just before counts: a pose from further back is no better a start than
-    the frame's own hypotheses.  Frames sent faster than they are done find it still
-    running and go without (a client that sends each frame once the one before has ended
-    gets the start every time).
+
+def previous_joints(takes: TakeStore, store: Any, take: dict, slot: int) -> dict | None:
+    """The joints of the nearest earlier frame within :data:`START_MAX_AGE_S` (the slot just
+    before at least) that has succeeded with all 15, else None.
+
+    Frames sent faster than they are done may find the frame before still running and take
+    one further back; a frame also gets its start again when it is dispatched, from the
+    frames done by then (:func:`dispatch_params`).
     """
     from hullskel.worker.io.export import JOINT_NAMES
 
     if slot <= 0:
         return None
-    fr = takes.frame_at(take["id"], slot - 1)
-    if fr is None:
-        return None
-    job = store.get_job(fr["job_id"])
-    if job is None or job["status"] != "succeeded":
-        return None
-    joints = _loads(fr["joints"]) if fr["joints"] else _result_of(store, fr["job_id"])[0]
-    if not isinstance(joints, dict) or any(not _xyz(joints.get(n)) for n in JOINT_NAMES):
-        return None
-    return {n: [float(v) for v in joints[n]] for n in JOINT_NAMES}
+    back = max(1, int(round(START_MAX_AGE_S * float(take["fps"]))))
+    for fr in takes.frames_between(take["id"], slot - back, slot - 1):  # nearest first
+        job = store.get_job(fr["job_id"])
+        if job is None or job["status"] != "succeeded":
+            continue
+        joints = _loads(fr["joints"]) if fr["joints"] else _result_of(store, fr["job_id"])[0]
+        if isinstance(joints, dict) and all(_xyz(joints.get(n)) for n in JOINT_NAMES):
+            return {n: [float(v) for v in joints[n]] for n in JOINT_NAMES}
+    return None
+
+
+def dispatch_params(takes: TakeStore, store: Any, job_id: str, params: dict) -> dict:
+    """A job's params as it goes to a worker: a take's frame sent without ``fit_start`` (its
+    previous frames were not done when it came: a rig that streams frames faster than the
+    workers finish them) gets one from the frames done by now (:func:`previous_joints`).
+    The stored params stay as submitted (a replay hashes the same); the result's
+    ``fit.hypothesis`` says when that start won.  Called by the job manager's dispatcher."""
+    if params.get("fit", True) is False or "fit_start" in params:
+        return params
+    frame = takes.take_of_job(job_id)
+    if frame is None:
+        return params
+    previous = previous_joints(takes, store, frame, frame["slot"])
+    if previous is None:
+        return params
+    return {**params, "fit_start": previous}
 
 
 def _xyz(v: Any) -> bool:

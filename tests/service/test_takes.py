@@ -263,6 +263,25 @@ def assert_problem(r: httpx.Response, status: int) -> dict:
     return r.json()
 
 
+def test_frames_sent_at_once_start_from_the_frame_before(http, rig, pngs):
+    # A rig that streams: every frame is sent before the first is done (one worker), so
+    # none finds its previous frame done when it is sent; each gets it when dispatched.
+    tid = http.post("/v1/takes", json={"rig": rig, "fps": FPS}).json()["id"]
+    for i in range(4):
+        r = post_frame(http, tid, pngs, index=i, t=i / FPS, sleep=0.3)
+        assert r.status_code == 202, r.text
+    take = wait_take(http, tid)
+    assert take["counts"]["succeeded"] == 4, take
+    by_slot = {f["slot"]: f["job_id"] for f in take["frames"]}
+    results = [http.get(f"/v1/jobs/{by_slot[i]}/result").json() for i in range(4)]
+    assert results[0]["received_fit_start"] is None
+    for i in (1, 2, 3):
+        assert results[i]["received_fit_start"] == results[i - 1]["joints"], i
+    # the stored params are as sent (no start: nothing was done then)
+    job = http.get(f"/v1/jobs/{by_slot[3]}").json()
+    assert "fit_start" not in (job.get("params") or {})
+
+
 def test_take_errors(http, rig, pngs):
     assert_problem(http.get("/v1/takes/take_nope"), 404)
     assert_problem(

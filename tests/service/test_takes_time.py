@@ -86,6 +86,47 @@ def test_a_frame_starts_from_the_previous_frames_joints(stores):
     assert "fit_start" not in T.frame_job_params(takes, store, take, 8, None)[0]
 
 
+def test_a_frame_starts_from_a_recent_frame_further_back(stores):
+    # At 60 fps a start from up to 4 frames back (START_MAX_AGE_S) is as good as the frame
+    # just before (bench/take_accuracy.py): frames sent faster than they are done use it.
+    store, takes = stores
+    take = new_take(takes, hold=0, fps=60.0)
+    add(store, takes, take, 0, energy=10.0)
+    for slot in (1, 2, 3):
+        add(store, takes, take, slot, status="running")
+    prev = walking_joints(0.0)
+    assert T.previous_joints(takes, store, take, 4) == {n: prev[n] for n in JOINT_NAMES}
+    add(store, takes, take, 4, status="running")
+    assert T.previous_joints(takes, store, take, 5) is None  # slot 0 is 5 frames back
+    # the nearest done frame wins when several are
+    add(store, takes, take, 5, joints=walking_joints(0.3), energy=10.0)
+    near = T.previous_joints(takes, store, take, 7)
+    assert near["left_ankle"] == walking_joints(0.3)["left_ankle"]
+
+
+def test_a_frame_gets_its_start_when_it_is_dispatched(stores):
+    # A rig streaming faster than the workers: the frame was sent while the one before ran,
+    # so it has no start in its stored params; by the time a worker takes it, it has one.
+    store, takes = stores
+    take = new_take(takes, hold=0)
+    add(store, takes, take, 0, status="running")
+    waiting = add(store, takes, take, 1, status="queued")
+    stored = takes.job_params(waiting)
+    assert "fit_start" not in stored
+    assert T.dispatch_params(takes, store, waiting, stored) == stored  # nothing done yet
+    done = json.dumps({"joints": walking_joints(0.0)})
+    store.finish_job(takes.frame_at(take["id"], 0)["job_id"], "succeeded", result=done)
+    prev = walking_joints(0.0)
+    got = T.dispatch_params(takes, store, waiting, stored)
+    assert got["fit_start"] == {n: prev[n] for n in JOINT_NAMES}
+    assert "fit_start" not in takes.job_params(waiting)  # the stored params stay as sent
+    # a start given, the fit off, or a job of no take: as they are
+    given = {**stored, "fit_start": walking_joints(0.5)}
+    assert T.dispatch_params(takes, store, waiting, given) == given
+    assert T.dispatch_params(takes, store, waiting, {"fit": False}) == {"fit": False}
+    assert T.dispatch_params(takes, store, "no-such-job", stored) == stored
+
+
 def test_a_replay_gets_the_first_attempts_params(stores):
     # The SDK resends a frame under the same Idempotency-Key when an answer is lost: the
     # job's params must hash as the first time, although the frame before has ended since.
