@@ -348,7 +348,8 @@ def main() -> None:
     except ImportError:
         threads = 0
     print(
-        f"numba threads {threads}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} "
+        f"numba threads {threads}; FFT {wf.fft_backend()}; load average "
+        f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} "
         f"cpus; clip {args.clip} x{args.frames}, mix x{args.mix}"
         + ("; --repeats is ignored (distinct frames)" if args.repeats is not None else "")
     )

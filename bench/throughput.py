@@ -128,6 +128,13 @@ def run_job_counted(payload: dict, progress: Any = None) -> dict:
     return result
 
 
+def _fft_backend() -> str:
+    """The field's FFT library here (``ducc0`` or ``scipy``, ``field.fft_backend``)."""
+    from hullskel.worker.curve.field import fft_backend
+
+    return fft_backend()
+
+
 def _thread_count() -> int:
     """Threads of this process (Linux; 0 where /proc is not there)."""
     try:
@@ -338,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"\n{args.kind} jobs, resolution {args.resolution}, {len(frames)} distinct frames "
         f"({args.clip_frames} {args.clip} 60 fps, {args.mix} mix; {png_kb:.1f} kB of PNG "
-        f"the first), each run once, {args.cores} cores, job {args.job_fn}"
+        f"the first), each run once, {args.cores} cores, job {args.job_fn}, FFT {_fft_backend()}"
     )
     print(
         f"{'executor':<9} {'workers':>7} {'frames/s':>9} {'efficiency':>10} {'job ms':>8} "
@@ -377,6 +384,8 @@ def main(argv: list[str] | None = None) -> int:
                         "cpu": platform.processor() or platform.machine(),
                         "python": platform.python_version(),
                     },
+                    # the workers inherit this process's environment (HULLSKEL_FFT)
+                    "fft_backend": _fft_backend(),
                     "params": params,
                     "frames": len(frames),
                     "png_kb_per_frame": round(png_kb, 1),

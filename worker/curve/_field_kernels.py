@@ -332,35 +332,51 @@ def occupied_bounds(occ):
     return b
 
 
-@njit(cache=True, parallel=True)
 def spectral_product(qhat, octant, comp, out):
     """``out = qhat * K_comp`` with ``K_comp = -i * A`` folded from its octant.
 
     ``octant`` ``(hz + 1, hy + 1, Lx // 2 + 1)`` holds the real factor ``A`` of the kernel
     spectrum of component ``comp`` (0 x, 1 y, 2 z) for ``0 <= j <= L / 2`` per axis; the
     symmetric kernel table makes ``A`` even in every frequency axis but its own, where it
-    is odd (``A(L - j) = -A(j)``).  ``qhat`` and ``out``: ``(Lz, Ly, Lx // 2 + 1)`` complex.
+    is odd (``A(L - j) = -A(j)``).  ``qhat`` and ``out``: ``(Ly, Lz, Lx // 2 + 1)`` complex
+    (y-major: the layout of :func:`hullskel.worker.curve.field._forward`), C-contiguous.
+
+    The kernel works on the arrays' (re, im) float pairs: ``-i A q = A q.imag - i A q.real``
+    is two real products, which vectorise; numba's complex arithmetic did not (the same
+    float32 products, so the same bits).
     """
-    for jz in prange(qhat.shape[0]):
-        _product_plane(qhat, octant, comp, out, np.int64(jz))  # prange counts unsigned
+    real = np.float32 if qhat.dtype == np.complex64 else np.float64
+    _spectral_product_pairs(qhat.view(real), octant.astype(real, copy=False), comp, out.view(real))
+
+
+@njit(cache=True, parallel=True)
+def _spectral_product_pairs(q, octant, comp, o):
+    """:func:`spectral_product` on ``(Ly, Lz, 2 W)`` float views of the complex arrays."""
+    for jy in prange(q.shape[0]):
+        _product_plane(q, octant, comp, o, np.int64(jy))  # prange counts unsigned
 
 
 @njit(cache=True)
-def _product_plane(qhat, octant, comp, out, jz):
-    """One ``jz`` plane of :func:`spectral_product` (a function: prange bodies keep no
+def _product_plane(q, octant, comp, o, jy):
+    """One ``jy`` plane of :func:`spectral_product` (a function: prange bodies keep no
     conditionally assigned scalars)."""
-    nz, ny, nx = qhat.shape
+    ny, nz = q.shape[0], q.shape[1]
+    nx = q.shape[2] // 2
     hz = octant.shape[0] - 1
     hy = octant.shape[1] - 1
-    fz = jz if jz <= hz else nz - jz
-    sz = -1.0 if (jz > hz and comp == 2) else 1.0
-    for jy in range(ny):
-        fy = jy if jy <= hy else ny - jy
-        s = -sz if (jy > hy and comp == 1) else sz
+    fy = jy if jy <= hy else ny - jy
+    one = o.dtype.type(1.0)
+    sy = -one if (jy > hy and comp == 1) else one
+    for jz in range(nz):
+        fz = jz if jz <= hz else nz - jz
+        s = -sy if (jz > hz and comp == 2) else sy
+        a = octant[fz, fy]
+        qr = q[jy, jz]
+        orow = o[jy, jz]
         for jx in range(nx):
-            v = octant[fz, fy, jx] * s
-            q = qhat[jz, jy, jx]
-            out[jz, jy, jx] = v * q.imag - 1j * (v * q.real)
+            v = a[jx] * s
+            orow[2 * jx] = v * qr[2 * jx + 1]
+            orow[2 * jx + 1] = -(v * qr[2 * jx])
 
 
 @njit(cache=True, inline="always")

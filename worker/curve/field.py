@@ -39,7 +39,12 @@ The FFT form is fast on a stream of distinct frames:
   object voxel (each about a third of a human box's rows; the field is 0 on the others),
   the inverse keeps only the box along z and y, and the forward pads once and transforms
   in place.  The correction visits only the voxels that have a pair half a period away.
-- *Threads.*  ``scipy.fft`` runs on as many threads as Numba (at most 2), so a process-pool
+- *Layout and library.*  The spectrum is held y-major, ``(Ly, Lz, Lx / 2 + 1)``, so the
+  long z passes stride 300 bytes, not 20-70 kB; the transforms are ``ducc0.fft``'s
+  (pocketfft's successor, in place on strided views; ``scipy.fft`` when ducc0 is not
+  installed or ``HULLSKEL_FFT=scipy``).  Together 9 % off the field on bench/throughput.py's
+  frames against scipy on the z-major layout, directions within 0.003 degree of it.
+- *Threads.*  The FFTs run on as many threads as Numba (at most 2), so a process-pool
   worker capped to one thread (``NUMBA_NUM_THREADS``) runs one FFT thread, not two.
 - *float32.*  The transforms and the correction run in float32: against the float64
   direct sum the direction error is about 0.0004 degree on 128-voxel human hulls
@@ -80,6 +85,46 @@ from hullskel.worker.curve._field_kernels import (
     spectral_product,
     unit_divergence_at,
 )
+
+
+def _load_ducc():
+    """``ducc0.fft`` unless ``HULLSKEL_FFT=scipy`` or it is not installed."""
+    if os.environ.get("HULLSKEL_FFT", "").lower() == "scipy":
+        return None
+    try:
+        import ducc0.fft as ducc_fft
+    except ImportError:
+        return None
+    return ducc_fft
+
+
+#: The library of the FFT form's transforms: ``ducc0.fft`` (pocketfft's successor: the same
+#: algorithms, but it transforms a strided view in place, and its passes across the
+#: y-major spectrum's first axis are 25-35 % faster), or None for ``scipy.fft`` (the
+#: fallback; the kernel spectra always use scipy's DCT/DST).  :func:`set_fft_backend`.
+_ducc = _load_ducc()
+
+
+def set_fft_backend(name: str) -> str:
+    """Use ``"ducc0"`` or ``"scipy"`` for the FFT form's transforms (tests, benchmarks);
+    returns the backend used before.  ImportError for ``"ducc0"`` when not installed."""
+    global _ducc
+    before = fft_backend()
+    if name == "scipy":
+        _ducc = None
+    elif name == "ducc0":
+        import ducc0.fft as ducc_fft
+
+        _ducc = ducc_fft
+    else:
+        raise ValueError(f"FFT backend must be 'ducc0' or 'scipy', got {name!r}")
+    return before
+
+
+def fft_backend() -> str:
+    """``"ducc0"`` or ``"scipy"``: the library the FFT form's transforms use now."""
+    return "scipy" if _ducc is None else "ducc0"
+
 
 #: Cost model of :func:`choose_method` (seconds), fitted to bench/skeleton.py runs on the
 #: 2-core dev box (standing human at 128: 2.1e8 pairs in 71 ms direct; FFT boxes of
@@ -437,35 +482,62 @@ def warm_spectra(
 def _forward(q: np.ndarray, padded: tuple[int, int, int], dtype: str, workers: int) -> np.ndarray:
     """Zero-padded rfft of the charge indicator ``q`` (bool) one axis at a time, pruned:
     the x pass transforms only the rows ``(z, y)`` that hold a charge (about a third of a
-    human box's), the other rows of its output are 0 as their transform would be."""
+    human box's), the other rows of its output are 0 as their transform would be.
+
+    Returns the spectrum y-major, ``(Ly, Lz, Lx // 2 + 1)``: the long z pass then runs
+    along the middle axis (a 300-byte stride) instead of the first (20-70 kB), 15-25 %
+    faster for scipy's pocketfft, its y pass 15 % slower, 4 % off the whole convolution (the
+    same 1-D transforms as the z-major layout's, so with scipy the same bits)."""
     nz = q.shape[0]
     cdtype = np.complex64 if dtype == "float32" else np.complex128
     rz, ry = np.nonzero(q.any(axis=2))
     # one zero-padded array for all three passes, transformed in place: padding by
     # ``n=`` would copy the whole spectrum once more per axis (a fifth of this function)
-    a = np.zeros((padded[0], padded[1], padded[2] // 2 + 1), dtype=cdtype)
-    a[rz, ry] = sfft.rfft(q[rz, ry].astype(dtype), n=padded[2], axis=1, workers=workers)
-    top = a[:nz]  # the y pass only where the charges' planes are
-    got = sfft.fft(top, axis=1, overwrite_x=True, workers=workers)
+    a = np.zeros((padded[1], padded[0], padded[2] // 2 + 1), dtype=cdtype)
+    top = a[:, :nz]  # the y pass only where the charges' planes are
+    if _ducc is not None:  # in place, strided views included (but no empty arrays)
+        if len(rz):
+            rows = np.zeros((len(rz), padded[2]), dtype=dtype)
+            rows[:, : q.shape[2]] = q[rz, ry]
+            a[ry, rz] = _ducc.r2c(rows, axes=(1,), nthreads=workers)
+        _ducc.c2c(top, axes=(0,), out=top, nthreads=workers)
+        return _ducc.c2c(a, axes=(1,), out=a, nthreads=workers)
+    a[ry, rz] = sfft.rfft(q[rz, ry].astype(dtype), n=padded[2], axis=1, workers=workers)
+    got = sfft.fft(top, axis=0, overwrite_x=True, workers=workers)
     if not np.may_share_memory(got, a):
         top[...] = got
-    return sfft.fft(a, axis=0, overwrite_x=True, workers=workers)
+    return sfft.fft(a, axis=1, overwrite_x=True, workers=workers)
 
 
 def _inverse_kept(
     g: np.ndarray, out: tuple[slice, slice, slice], rows: tuple, padded, workers
 ) -> np.ndarray:
-    """Inverse of :func:`_forward` computing only the ``out`` region (pruned): z and y in
-    ``out``, and the last (x) pass only on ``rows`` (``(z, y)`` index arrays into the
-    region: the rows that hold an object voxel, a third of a human box's).
+    """Inverse of :func:`_forward` (``g`` y-major, overwritten) computing only the ``out``
+    region ``(z, y, x)`` (pruned): z and y in ``out``, and the last (x) pass only on
+    ``rows`` (``(z, y)`` index arrays into the region: the rows that hold an object voxel,
+    a third of a human box's).
 
-    Returns the region, 0 on the rows left out.
+    Returns the region ``[z, y, x]``, 0 on the rows left out.
     """
     rz, ry = rows
-    g = sfft.ifft(g, axis=0, overwrite_x=True, workers=workers)[out[0]]
-    g = sfft.ifft(g, axis=1, overwrite_x=True, workers=workers)
-    r = sfft.irfft(g[rz, ry + out[1].start], n=padded[2], axis=1, workers=workers)
-    f = np.zeros((g.shape[0], out[1].stop - out[1].start, out[2].stop - out[2].start), r.dtype)
+    if _ducc is not None and len(rz):  # in place; inorm=2: 1 / length per pass, as scipy
+        _ducc.c2c(g, axes=(1,), forward=False, inorm=2, out=g, nthreads=workers)
+        g = g[:, out[0]]
+        _ducc.c2c(g, axes=(0,), forward=False, inorm=2, out=g, nthreads=workers)
+        r = _ducc.c2r(
+            g[ry + out[1].start, rz],
+            axes=(1,),
+            lastsize=padded[2],
+            forward=False,
+            inorm=2,
+            nthreads=workers,
+            allow_overwriting_input=True,
+        )
+    else:
+        g = sfft.ifft(g, axis=1, overwrite_x=True, workers=workers)[:, out[0]]
+        g = sfft.ifft(g, axis=0, overwrite_x=True, workers=workers)
+        r = sfft.irfft(g[ry + out[1].start, rz], n=padded[2], axis=1, workers=workers)
+    f = np.zeros((g.shape[1], out[1].stop - out[1].start, out[2].stop - out[2].start), r.dtype)
     f[rz, ry] = r[:, out[2]]
     return f
 

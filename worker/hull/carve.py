@@ -181,9 +181,16 @@ def fill_silhouette_holes(mask: np.ndarray, max_area: int | None = None) -> np.n
     out = mask.copy()
     if max_area <= 0:
         return out
-    # flood the background from a 1-pixel frame: what is left is enclosed background
-    bg = np.ones((mask.shape[0] + 2, mask.shape[1] + 2), np.uint8)
-    bg[1:-1, 1:-1] = ~mask
+    # Only background inside the foreground's box can be enclosed: every pixel outside
+    # it reaches the image border through background, so flooding the box from a
+    # 1-pixel frame around it is flooding the image from its border (4x-6x fewer pixels
+    # for a person in a 640x480 view).
+    fx0, fx1, fy0, fy1 = _fg_bbox(np.ascontiguousarray(mask))
+    if fx0 < 0:
+        return out
+    crop = mask[fy0 : fy1 + 1, fx0 : fx1 + 1]
+    bg = np.ones((crop.shape[0] + 2, crop.shape[1] + 2), np.uint8)
+    bg[1:-1, 1:-1] = ~crop
     cv2.floodFill(bg, None, (0, 0), 0, flags=4)
     enclosed = np.ascontiguousarray(bg[1:-1, 1:-1])
     x0, x1, y0, y1 = _fg_bbox(enclosed.view(bool))
@@ -194,7 +201,7 @@ def fill_silhouette_holes(mask: np.ndarray, max_area: int | None = None) -> np.n
     _, labels, stats, _ = cv2.connectedComponentsWithStats(box, connectivity=4)
     fill = stats[:, cv2.CC_STAT_AREA] <= max_area
     fill[0] = False  # label 0: not enclosed background
-    out[y0 : y1 + 1, x0 : x1 + 1] |= fill[labels]
+    out[fy0 + y0 : fy0 + y1 + 1, fx0 + x0 : fx0 + x1 + 1] |= fill[labels]
     return out
 
 

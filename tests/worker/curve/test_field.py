@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 from hullskel.worker.curve import field as wf
@@ -9,6 +11,15 @@ from hullskel.worker.curve.field import charge_layer, repulsive_field
 from naive_field import cylinder, naive_charges, naive_unit_field, random_blob, tube
 
 MAX_DEG = 0.1  # the issue's bound on the direction error
+# the FFT form's transform libraries: ducc0 (the default when installed) and scipy's fallback
+BACKENDS = ["scipy"] + (["ducc0"] if importlib.util.find_spec("ducc0") else [])
+
+
+@pytest.fixture(params=BACKENDS)
+def fft_backend(request):
+    before = wf.set_fft_backend(request.param)
+    yield request.param
+    wf.set_fft_backend(before)
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -52,7 +63,7 @@ def test_charge_layer_matches_naive(name):
 
 @pytest.mark.parametrize("name", list(shapes()))
 @pytest.mark.parametrize("method", ["fft", "split", "direct"])
-def test_field_matches_naive_sum(name, method):
+def test_field_matches_naive_sum(name, method, fft_backend):
     occ = shapes()[name]
     ref = naive_unit_field(occ)
     f = repulsive_field(occ, method=method)
@@ -82,7 +93,7 @@ def test_float64_fft_is_tighter():
     assert angle_deg(f64.vectors[occ], ref[occ]).max() < 0.01
 
 
-def test_fft_wraparound_is_corrected_exactly():
+def test_fft_wraparound_is_corrected_exactly(fft_backend):
     # two blobs at opposite ends of a long box: a circular convolution makes each feel
     # the other through the wrap-around, and the aliased pairs' correction must undo it
     occ = np.zeros((40, 6, 6), bool)
@@ -99,7 +110,7 @@ def test_fft_wraparound_is_corrected_exactly():
 
 @pytest.mark.parametrize("name", ["cone_up", "cone_down", "blob", "tube", "touching", "voxel"])
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
-def test_fft_is_exact_for_any_period(name, dtype):
+def test_fft_is_exact_for_any_period(name, dtype, fft_backend):
     """Every even period from ``n + 2`` (most pairs aliased) through ``2n`` (only the
     pairs ``n`` apart, the symmetric table's ``L / 2`` entry) to ``2n + 2`` (none)."""
     occ = shapes()[name]
@@ -161,6 +172,64 @@ def test_octant_spectra_match_the_full_transform():
                 np.testing.assert_allclose(-full.imag, a, atol=1e-12 * np.abs(a).max())
 
 
+def _naive_kernel_spectrum(octant_c: np.ndarray, padded, c: int) -> np.ndarray:
+    """``K_c = -i A_c`` on the whole ``(Lz, Ly, Lx // 2 + 1)`` half spectrum, unfolded from
+    the octant by the symmetries the kernel table has (odd along axis ``c``, even along
+    the others), one index at a time."""
+    Lz, Ly, _ = padded
+    hz, hy = Lz // 2, Ly // 2
+    out = np.zeros((Lz, Ly, octant_c.shape[2]), dtype=np.complex128)
+    for jz in range(Lz):
+        for jy in range(Ly):
+            fz, fy, s = jz, jy, 1.0
+            if jz > hz:
+                fz = Lz - jz
+                s *= -1.0 if c == 2 else 1.0
+            if jy > hy:
+                fy = Ly - jy
+                s *= -1.0 if c == 1 else 1.0
+            out[jz, jy] = -1j * s * octant_c[fz, fy].astype(np.float64)
+    return out
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_spectral_product_matches_the_unfolded_spectrum(dtype):
+    """The fast fold-and-multiply (y-major, on float pairs) against the naive product with
+    the unfolded spectrum; float32 to the bit (the same two real products)."""
+    from hullskel.worker.curve._field_kernels import spectral_product
+
+    rng = np.random.default_rng(4)
+    cdtype = np.complex64 if dtype == "float32" else np.complex128
+    for padded in ((16, 12, 10), (10, 14, 8)):
+        octant = wf._octant_spectra(padded, 3, dtype)
+        W = padded[2] // 2 + 1
+        qhat = (rng.normal(size=(padded[0], padded[1], W)) * (1 + 1j)).astype(cdtype)
+        qhat += (1j * rng.normal(size=qhat.shape)).astype(cdtype)
+        for c in range(3):
+            want = qhat.astype(np.complex128) * _naive_kernel_spectrum(octant[c], padded, c)
+            y_major = np.ascontiguousarray(qhat.transpose(1, 0, 2))
+            got = np.empty_like(y_major)
+            spectral_product(y_major, octant[c], c, got)
+            got = got.transpose(1, 0, 2)
+            if dtype == "float32":  # each part is one float32 product, exactly rounded
+                np.testing.assert_array_equal(got, want.astype(np.complex64))
+            else:
+                np.testing.assert_allclose(got, want, rtol=1e-15, atol=0)
+
+
+def test_forward_transform_is_the_zero_padded_rfftn(fft_backend):
+    """``_forward`` (pruned, in place, y-major) against numpy's plain rfftn of ``q``
+    zero-padded to the FFT lengths."""
+    occ = shapes()["blob"]
+    q = charge_layer(occ)
+    for padded in ((24, 20, 16), (18, 16, 14)):
+        big = np.zeros(padded)
+        big[: q.shape[0], : q.shape[1], : q.shape[2]] = q
+        want = np.fft.rfftn(big)
+        got = wf._forward(q, padded, "float64", 1).transpose(1, 0, 2)
+        np.testing.assert_allclose(got, want, atol=1e-9 * np.abs(want).max())
+
+
 def test_alias_correction_matches_pair_by_pair():
     from hullskel.worker.curve._field_kernels import alias_correction
 
@@ -203,6 +272,26 @@ def test_add_alias_correction_adds_the_rows_in_place():
             want = b.copy()
             want[z, y, x] += corr[:, axis].astype(dtype)
             np.testing.assert_array_equal(got, want)
+
+
+def test_fft_backend_default_and_switch():
+    """ducc0 when installed (unless HULLSKEL_FFT=scipy), and both give the same field."""
+    import os
+
+    want = "ducc0" if "ducc0" in BACKENDS and os.environ.get("HULLSKEL_FFT") != "scipy" else "scipy"
+    assert wf.fft_backend() == want
+    with pytest.raises(ValueError):
+        wf.set_fft_backend("fftw")
+    occ = shapes()["blob"]
+    fields = {}
+    for name in BACKENDS:
+        before = wf.set_fft_backend(name)
+        try:
+            fields[name] = repulsive_field(occ, method="fft").vectors
+        finally:
+            wf.set_fft_backend(before)
+    for name, v in fields.items():
+        assert angle_deg(v[occ], fields["scipy"][occ]).max() < 0.01, name
 
 
 def test_fft_threads_follow_numbas_cap():
