@@ -61,6 +61,7 @@ from hullskel.worker.rigid.limbs import (
 )
 from hullskel.worker.rigid.priors import ANKLE_HEIGHT, FILL_LENGTHS, TORSO_ABOVE_HIPS
 from hullskel.worker.rigid.torso import (
+    TRUNK_CORE_SHARE,
     box_density,
     occupied_xyz,
     summed_area_table,
@@ -205,6 +206,27 @@ FEET_ABOVE_TRUNK = 0.0
 HEAD_NEARER_TRUNK = 0.75
 
 
+#: A tip's thickness is the largest along its last stretch, this many trunk thicknesses
+#: (the thickest point's surface distance, ~0.06 H) long: the skeleton may run on from the
+#: head's centre to the top of the skull (0.09 H on dev cartwheels), where the tip point
+#: itself is as thin as a hand.
+TIP_REACH = 2.0
+
+
+def _tip_thickness(
+    pts: np.ndarray, th: np.ndarray, arc: np.ndarray, tips: np.ndarray, reach: float
+) -> np.ndarray:
+    """The thickest ``th`` ``(T,)`` within ``reach`` (world) of each tip on its own branch
+    (points no more than ``1.5 reach`` nearer the root along the skeleton, ``arc``: a hand
+    held by the face does not take the head's thickness)."""
+    out = np.empty(len(tips))
+    for i, t in enumerate(tips):
+        d2 = np.sum((pts - pts[t]) ** 2, axis=1)
+        near = (d2 <= reach * reach) & (arc >= arc[t] - 1.5 * reach)
+        out[i] = th[near].max() if near.any() else th[t]
+    return out
+
+
 @dataclass
 class _BodyFrame:
     """A subject that is not upright: its trunk ``axis`` (unit, pelvis to chest, world),
@@ -235,8 +257,10 @@ def _body_frame(
     it along the skeleton, and the head's side of the trunk is the chest's. A trunk
     within :data:`UPRIGHT_COS` of up with the head's end upwards is upright; so is one
     whose top holds a thick tip (a head) even if a thicker tip lies below (a foot in a
-    shadow blob): only a body whose every high extremity is thin, and whose feet are
-    above its trunk, is upside down. A "head" farther from the trunk along the skeleton
+    shadow blob): only a body whose every high extremity is thin, and one of whose feet is
+    above its trunk, is upside down; a top as thick as the trunk (a back curled in a roll)
+    is no head. A head tip thin as a hand (its skeleton runs on to the skull's top) is
+    measured along its last stretch (:func:`_tip_thickness`) when no tip is thick. A "head" farther from the trunk along the skeleton
     than its feet ends a limb, and the rig's up stays. Upright frames keep the rig's up
     and every rule that leans on it (lowest points are feet, the floor); this function
     answers None for them, and when it cannot tell.
@@ -270,23 +294,28 @@ def _body_frame(
         return None
     upright_axis = abs(float(a @ up)) >= UPRIGHT_COS
     top = int(np.argmax(pts @ up))
-    if upright_axis and th[top] >= HEAD_THICKNESS * th.max():
-        return None  # a vertical trunk with a thick top: upright (the common case, cheap)
+    if upright_axis and HEAD_THICKNESS * th.max() <= th[top] < TRUNK_CORE_SHARE * th.max():
+        # a vertical trunk with a thick top: upright (the common case, cheap); a top as
+        # thick as the trunk is the trunk itself (the back of a body curled in a roll)
+        return None
     nbrs = neighbours(pts, 8.0 * spacing)
     root = int(np.argmin(np.linalg.norm(pts - centre, axis=1)))
     arc, _ = geodesic_from(pts, nbrs, spacing, root)
     tips = skeleton_tips(pts, arc, 3.0 * spacing, 6.0 * spacing)
     if len(tips) < 3:
         return None
-    head = int(tips[np.argmax(th[tips])])
-    if th[head] < HEAD_THICKNESS * th.max():
+    tip_th = th[tips]
+    if tip_th.max() < HEAD_THICKNESS * th.max():
+        tip_th = _tip_thickness(pts, th, arc, tips, TIP_REACH * float(th.max()))
+    head = int(tips[np.argmax(tip_th)])
+    if tip_th.max() < HEAD_THICKNESS * th.max():
         return None  # no tip is a head: nothing better than the rig's up to go on
     axis = a if float((pts[head] - centre) @ a) >= 0 else -a
     if upright_axis:
         if float(axis @ up) > 0:
             return None
-        high = tips[(pts[tips] - centre) @ up > 0]
-        if np.any(th[high] >= HEAD_THICKNESS * th.max()):
+        high = (pts[tips] - centre) @ up > 0
+        if np.any(tip_th[high] >= HEAD_THICKNESS * th.max()):
             return None  # a head above the trunk: upright, a foot merely looked thicker
     arc_h, _ = geodesic_from(pts, nbrs, spacing, head)
     others = [int(t) for t in tips if t != head and np.isfinite(arc_h[t])]
@@ -297,10 +326,11 @@ def _body_frame(
     if arc[head] > HEAD_NEARER_TRUNK * min(arc[f] for f in feet):
         return None  # the "head" ends a limb (a foot in a shadow blob): not a body's frame
     stature = float(np.mean(arc_h[list(feet)])) / HEAD_TO_FOOT_SPAN
-    if upright_axis and np.any((pts[list(feet)] - centre) @ up < FEET_ABOVE_TRUNK * stature):
-        # Upside down, the feet are up in the air. A "head" whose farthest extremities
-        # hang below the trunk is a foot (thick in a shadow blob) of an upright body whose
-        # head the skeleton lost (a fist against the face).
+    if upright_axis and np.all((pts[list(feet)] - centre) @ up < FEET_ABOVE_TRUNK * stature):
+        # Upside down, a foot is up in the air (both, in a handstand; one, mid-cartwheel
+        # with the legs apart). A "head" whose farthest extremities all hang below the
+        # trunk is a foot (thick in a shadow blob) of an upright body whose head the
+        # skeleton lost (a fist against the face).
         return None
     tilt = math.acos(float(np.clip(axis @ up, -1.0, 1.0)))
     return _BodyFrame(axis, tilt, head, feet, stature)
