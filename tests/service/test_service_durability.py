@@ -108,7 +108,8 @@ def test_sigterm_drain_is_bounded(tmp_path, rig, pngs):
     server = start_fake_server(data_dir, HULLSKEL_DRAIN_S="1")
     try:
         running, queued = _sigterm_with_one_running(server, rig, pngs, gate)
-        assert server.proc.wait(timeout=30) in ENDED_BY_ITSELF  # the gate never opened: the drain gave up
+        # the gate never opened: the drain gave up
+        assert server.proc.wait(timeout=30) in ENDED_BY_ITSELF
         assert "still running: they run again at the next start" in server.log_tail(20000)
     finally:
         server.stop()
