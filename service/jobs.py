@@ -49,6 +49,9 @@ from hullskel.worker.stages import STAGE_WEIGHT
 
 log = logging.getLogger("hullskel.jobs")
 
+#: Succeeded results kept in memory for :meth:`JobManager.just_done` (one per worker would do).
+JUST_DONE_KEPT = 64
+
 
 # --------------------------------------------------------------------------- manager
 
@@ -88,8 +91,13 @@ class JobManager:
         self._thread: threading.Thread | None = None
         self.start_error: str | None = None
         # Set by the app: a job's params as it goes to a worker (a take frame's fit start
-        # from the frames done by then, ``takes.dispatch_params``); the stored ones stay.
+        # from the frames done by then, ``takes.dispatch_params(job_id, params, just_done)``);
+        # the stored ones stay.
         self.dispatch_params: Any = None
+        # The latest succeeded outcomes' results (JSON text or dict), kept from the moment
+        # the worker answers: the next job is dispatched before the result is stored, and a
+        # take's next frame wants the joints of the one just done.
+        self._just_done: dict[str, Any] = {}
         # Results that could not be stored (disk full, read-only): retried, never dropped.
         self._unstored: dict[str, tuple[_Running, dict, float]] = {}
         # Inputs of jobs submitted by this process, kept in memory once they are on disk so
@@ -99,6 +107,12 @@ class JobManager:
         self._served: dict[str | None, int] = {}
         self._dispatches = 0
         self._staged_bytes = 0
+
+    def just_done(self, job_id: str) -> Any:
+        """A recently succeeded job's result (JSON text or dict) while it may not be stored
+        yet, else None (read the store)."""
+        with self._cond:
+            return self._just_done.get(job_id)
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -229,7 +243,7 @@ class JobManager:
             return
         if self.dispatch_params is not None:
             try:
-                params = self.dispatch_params(job_id, params)
+                params = self.dispatch_params(job_id, params, self.just_done)
             except Exception:  # noqa: BLE001 - a missing extra start must not fail the job
                 log.exception("dispatch params failed", extra={"job_id": job_id})
         payload = {
@@ -332,6 +346,10 @@ class JobManager:
                         "detail": f"{type(exc).__name__}: {exc}",
                     },
                 }
+            if outcome.get("ok"):
+                self._just_done[job_id] = outcome.get("result_json") or outcome.get("result")
+                while len(self._just_done) > JUST_DONE_KEPT:
+                    self._just_done.pop(next(iter(self._just_done)))
             self._cond.notify_all()
         try:
             self._finish(job_id, running, outcome)

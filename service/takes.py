@@ -412,13 +412,16 @@ def frame_params(take: dict, given: Any, previous: dict | None = None) -> tuple[
 START_MAX_AGE_S = 0.07
 
 
-def previous_joints(takes: TakeStore, store: Any, take: dict, slot: int) -> dict | None:
+def previous_joints(
+    takes: TakeStore, store: Any, take: dict, slot: int, just_done: Any = None
+) -> dict | None:
     """The joints of the nearest earlier frame within :data:`START_MAX_AGE_S` (the slot just
     before at least) that has succeeded with all 15, else None.
 
     Frames sent faster than they are done may find the frame before still running and take
     one further back; a frame also gets its start again when it is dispatched, from the
-    frames done by then (:func:`dispatch_params`).
+    frames done by then (:func:`dispatch_params`). ``just_done(job_id)`` gives a result the
+    job manager has but may not have stored yet (JSON text or dict), None otherwise.
     """
     from hullskel.worker.io.export import JOINT_NAMES
 
@@ -426,16 +429,23 @@ def previous_joints(takes: TakeStore, store: Any, take: dict, slot: int) -> dict
         return None
     back = max(1, int(round(START_MAX_AGE_S * float(take["fps"]))))
     for fr in takes.frames_between(take["id"], slot - back, slot - 1):  # nearest first
-        job = store.get_job(fr["job_id"])
-        if job is None or job["status"] != "succeeded":
-            continue
-        joints = _loads(fr["joints"]) if fr["joints"] else _result_of(store, fr["job_id"])[0]
+        result = just_done(fr["job_id"]) if just_done is not None else None
+        if result is not None:
+            result = _loads(result) if isinstance(result, (str, bytes)) else result
+            joints = result.get("joints") if isinstance(result, dict) else None
+        else:
+            job = store.get_job(fr["job_id"])
+            if job is None or job["status"] != "succeeded":
+                continue
+            joints = _loads(fr["joints"]) if fr["joints"] else _result_of(store, fr["job_id"])[0]
         if isinstance(joints, dict) and all(_xyz(joints.get(n)) for n in JOINT_NAMES):
             return {n: [float(v) for v in joints[n]] for n in JOINT_NAMES}
     return None
 
 
-def dispatch_params(takes: TakeStore, store: Any, job_id: str, params: dict) -> dict:
+def dispatch_params(
+    takes: TakeStore, store: Any, job_id: str, params: dict, just_done: Any = None
+) -> dict:
     """A job's params as it goes to a worker: a take's frame sent without ``fit_start`` (its
     previous frames were not done when it came: a rig that streams frames faster than the
     workers finish them) gets one from the frames done by now (:func:`previous_joints`).
@@ -446,7 +456,7 @@ def dispatch_params(takes: TakeStore, store: Any, job_id: str, params: dict) -> 
     frame = takes.take_of_job(job_id)
     if frame is None:
         return params
-    previous = previous_joints(takes, store, frame, frame["slot"])
+    previous = previous_joints(takes, store, frame, frame["slot"], just_done)
     if previous is None:
         return params
     return {**params, "fit_start": previous}

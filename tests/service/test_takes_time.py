@@ -125,6 +125,13 @@ def test_a_frame_gets_its_start_when_it_is_dispatched(stores):
     assert T.dispatch_params(takes, store, waiting, given) == given
     assert T.dispatch_params(takes, store, waiting, {"fit": False}) == {"fit": False}
     assert T.dispatch_params(takes, store, "no-such-job", stored) == stored
+    # the worker has answered but the result is not stored yet: the manager's copy counts
+    add(store, takes, take, 2, status="running")
+    third = add(store, takes, take, 3, status="queued")
+    answer = json.dumps({"joints": walking_joints(0.1)})
+    slot2 = takes.frame_at(take["id"], 2)["job_id"]
+    got = T.dispatch_params(takes, store, third, {}, {slot2: answer}.get)
+    assert got["fit_start"]["left_ankle"] == walking_joints(0.1)["left_ankle"]
 
 
 def test_a_replay_gets_the_first_attempts_params(stores):
