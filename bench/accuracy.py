@@ -17,6 +17,8 @@ fit's and the whole frame's median time; ``--json PATH`` writes the per-group fi
 
 Body families (``--family``), each reported in its own tables:
 - ``generator``: our own bodies (``hullskel.worker.synthetic.make_capture``), groups below;
+  the dev split adds ``styl_clean7`` / ``styl_noise7`` / ``styl_cams4``: stylised figures
+  far from the sheet's proportions (``Subject.stylised``), the dev stand-in for CesiumMan;
 - ``makehuman``: the MakeHuman CC0 mesh posed by the split's DeepMimic clips (its ``mocap``
   clips in clean7 / noise7 / cams4, its ``hard`` clips in hard), statures per split;
 - ``cesiumman``: Khronos' CesiumMan at several times of its own walk; test split only (one
@@ -159,10 +161,11 @@ def _rigid_on(polylines, hull, up, params):
 class _Answer:
     """What the records need of one run: joints, confidence and stage times (ms)."""
 
-    def __init__(self, joints: dict, confidence: dict, timings: dict):
+    def __init__(self, joints: dict, confidence: dict, timings: dict, lengths: dict | None = None):
         self.joints = {n: np.asarray(v, float) for n, v in joints.items()}
         self.confidence = confidence
         self.timings = timings
+        self.lengths = lengths  # the fit's segment lengths (None without the fit)
 
 
 def _pipeline_on(cap, params: dict):
@@ -175,7 +178,8 @@ def _pipeline_on(cap, params: dict):
         res = run_frame(cap.rig, cap.silhouettes, params)
     except PipelineError as exc:
         return None, str(exc)
-    return _Answer(res["joints"], res["confidence"], res["timings_ms"]), None
+    lengths = (res.get("fit") or {}).get("lengths")
+    return _Answer(res["joints"], res["confidence"], res["timings_ms"], lengths), None
 
 
 UPRIGHT = ("a_pose", "t_pose", "stand", "walk", "kick")
@@ -185,7 +189,31 @@ SPLITS = {
     "dev": {
         "seeds": (1, 2),
         "mocap": ("walk", "run", "jump", "punch"),
-        "hard": ("crawl", "cartwheel", "roll"),
+        # (clip, time, yaw): the clips' middles, then upside down, sideways, mid-roll and
+        # on the floor (cartwheel 0.4-0.7 is 90-140 deg from up, roll 0.25-0.4 tucked and
+        # inverted, getup_facedown on the floor, spin horizontal in the air); a turned
+        # frame (yaw) on the generator is a random subject
+        "hard": (
+            ("crawl", 0.5, 0.0),
+            ("cartwheel", 0.5, 0.0),
+            ("roll", 0.5, 0.0),
+            ("crawl", 0.2, 75.0),
+            ("crawl", 0.8, 75.0),
+            ("cartwheel", 0.4, 75.0),
+            ("cartwheel", 0.45, 0.0),
+            ("cartwheel", 0.55, 75.0),
+            ("cartwheel", 0.6, 0.0),
+            ("cartwheel", 0.7, 75.0),
+            ("roll", 0.25, 0.0),
+            ("roll", 0.3, 0.0),
+            ("roll", 0.35, 75.0),
+            ("roll", 0.4, 75.0),
+            ("getup_facedown", 0.3, 0.0),
+            ("getup_facedown", 0.6, 0.0),
+            ("getup_facedown", 0.7, 75.0),
+            ("spin", 0.45, 0.0),
+            ("spin", 0.5, 75.0),
+        ),
     },
     "test": {
         "seeds": (11, 12),
@@ -195,6 +223,13 @@ SPLITS = {
 }
 MOCAP = SPLITS["test"]["mocap"]
 HARD = SPLITS["test"]["hard"]
+
+
+def hard_frames(split: str) -> list[tuple[str, float, float]]:
+    """(clip, time as a share of the clip, yaw deg) of a split's hard group: a bare clip
+    name is its middle, unturned."""
+    return [(h, 0.5, 0.0) if isinstance(h, str) else h for h in SPLITS[split]["hard"]]
+
 
 FAMILIES = ("generator", "makehuman", "cesiumman")
 #: The mesh families per split (seeds and clips come from SPLITS). MakeHuman is one body,
@@ -226,8 +261,13 @@ NOISE_PARTS = {
     "miss7": {"missing_limb": 1},
     "sil7": {"ragged": 1.5, "salt_pepper": 0.001, "holes": 3, "shadow": 1.0, "missing_limb": 1},
 }
+#: Dev split only: stylised figures (``Subject.stylised``: legs 0.70-0.80 of the sheet's for
+#: the stature, arms 0.8-1.2, a big head), the stand-in for the test split's CesiumMan (a
+#: test-only body, never tuned on); seeds of their own, the three upright settings.
+STYLISED = {"seeds": (6, 7), "groups": ("styl_clean7", "styl_noise7", "styl_cams4")}
 GROUPS = (
-    "clean7", "noise7", "cams4", "distort8", "calib7", "hands_up", "mocap", "hard", *NOISE_PARTS,
+    "clean7", "noise7", "cams4", *STYLISED["groups"], "distort8", "calib7", "hands_up", "mocap",
+    "hard", *NOISE_PARTS,
 )  # fmt: skip
 
 
@@ -311,6 +351,16 @@ def frames(quick: bool, noise_parts: bool = False, split: str = "test") -> list[
                         ),
                     )
                 )
+    if split == "dev":
+        for seed in STYLISED["seeds"][:1] if quick else STYLISED["seeds"]:
+            for i, pose in enumerate(UPRIGHT[:n_up]):
+                base = dict(pose=pose, seed=seed, yaw_deg=37.0 * (i + 1) + 11.0 * seed)
+                for group, extra in zip(
+                    STYLISED["groups"],
+                    ({"n_cameras": 7}, {"n_cameras": 7, "noise": "realistic"}, {"n_cameras": 4}),
+                    strict=True,
+                ):
+                    out.append((group, {**base, **extra, "subject": "stylised"}))
     if not quick:
         # hands above the head (issue 17's own group): the rule "head = highest point" and a
         # hull that merges raised arms with the head are what this group tests
@@ -329,8 +379,10 @@ def frames(quick: bool, noise_parts: bool = False, split: str = "test") -> list[
                 out.append(
                     ("mocap", dict(pose=f"deepmimic:{clip}:{k}", n_cameras=7, seed=first + 2))
                 )
-        for clip in SPLITS[split]["hard"]:
-            out.append(("hard", dict(pose=f"deepmimic:{clip}:0.5", n_cameras=7, seed=first + 3)))
+        for clip, t, yaw in hard_frames(split):
+            turned = dict(yaw_deg=yaw, subject="random") if yaw else {}
+            pose = f"deepmimic:{clip}:{t}"
+            out.append(("hard", dict(pose=pose, n_cameras=7, seed=first + 3, **turned)))
     return out
 
 
@@ -359,16 +411,17 @@ def mesh_frames(family: str, quick: bool, split: str = "test") -> list[tuple[str
             )
             out += [(g, {**base, **extra}) for g, extra in MESH_GROUPS]
         if not quick:
-            for i, clip in enumerate(sp["hard"]):
+            for i, (clip, t, yaw) in enumerate(hard_frames(split)):
                 out.append(
                     (
                         "hard",
                         dict(
                             family=family,
-                            pose_or_time=f"deepmimic:{clip}:0.5",
+                            pose_or_time=f"deepmimic:{clip}:{t}",
                             n_cameras=7,
                             seed=seeds[0] + 3,
                             stature=statures[i % len(statures)],
+                            **({"yaw_deg": yaw} if yaw else {}),
                         ),
                     )
                 )
@@ -445,6 +498,8 @@ def main(argv: list[str] | None = None) -> int:
     records = []
     summary: dict = {}  # --json
     stage_times: dict[str, list[dict]] = {}  # family -> timings_ms of every "ours" run
+    # (family, upright-or-not) -> the fit's measured segment lengths over the truth's
+    length_ratios: dict[tuple[str, bool], list[dict[str, float]]] = {}
     t_start = time.perf_counter()
     families = FAMILIES if args.family == "all" else (args.family,)
     todo: list[tuple[str, str, dict]] = []  # (family, group, capture kwargs)
@@ -488,6 +543,12 @@ def main(argv: list[str] | None = None) -> int:
                     ms = r.timings.get("rigid", math.nan) if r is not None else math.nan
                     if r is not None:
                         stage_times.setdefault(fam, []).append(r.timings)
+                        tl = cap.truth.get("segment_lengths")
+                        if r.lengths and tl and not given:
+                            key = (fam, group.startswith("styl"))
+                            length_ratios.setdefault(key, []).append(
+                                {k: r.lengths[k] / tl[k] for k in tl if k in r.lengths}
+                            )
                 else:  # the baseline: 3-D thinning fed to the same rigid stage, no fit
                     pl = thinning_polylines(hull.occupancy, hull.origin, hull.voxel_size)
                     r, ms, err = _rigid_on(pl, hull, cap.rig.up, params)
@@ -512,6 +573,14 @@ def main(argv: list[str] | None = None) -> int:
             _report(fr, fam)
             _report_bias(fr, fam)
             _report_confidence(fr, fam)
+        for (f, styl), rows in sorted(length_ratios.items()):
+            if f != fam:
+                continue
+            print(
+                f"fit lengths / truth [family: {fam}{', stylised groups' if styl else ''}] "
+                f"(mean over {len(rows)} frames, estimated lengths): "
+                + ", ".join(f"{n} {np.mean([r[n] for r in rows]):.2f}" for n in rows[0])
+            )
         ts = stage_times.get(fam)
         if ts:
             fit = [t["fit"] for t in ts if "fit" in t]
@@ -682,6 +751,13 @@ def _report_bias(records, family: str = "generator") -> None:
         worst = max(worst, float(np.abs(b).max()))
         print(f"  {n:15s} {b[0]:+7.1f} {b[1]:+7.1f} {b[2]:+7.1f}")
     print(f"  largest |bias|: {worst:.1f} mm (target < 15 on every upright group)")
+    # the target is per group: each group's own largest (a group's bias can hide in the mean)
+    cells = []
+    for g in sorted({r[2] for r in rs}, key=GROUPS.index):
+        gr = [r for r in rs if r[2] == g]
+        big = max(float(np.abs(np.mean([r[7][n] for r in gr], axis=0)).max()) for n in JOINT_NAMES)
+        cells.append(f"{g} {big:.1f}")
+    print(f"  largest |bias| per group: {', '.join(cells)} mm")
 
 
 if __name__ == "__main__":

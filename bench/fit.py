@@ -95,7 +95,19 @@ def load_fit_copy(path: str):
     for k in [k for k in sys.modules if k == name or k.startswith(name + ".")]:
         del sys.modules[k]
     sys.modules.update(saved)
-    return fit
+    import inspect
+
+    # an older copy lacks the newer keywords (e.g. keypoints): those it does not take
+    # are left out when they are None, as the pipeline's default
+    known = set(inspect.signature(fit).parameters)
+
+    def fit_copy(*args, **kw):
+        extra = [k for k in kw if k not in known]
+        if any(kw[k] is not None for k in extra):
+            raise TypeError(f"the copy at {path} takes no {extra}")
+        return fit(*args, **{k: v for k, v in kw.items() if k in known})
+
+    return fit_copy
 
 
 def mpjpe(a: dict, b: dict) -> float:

@@ -15,9 +15,23 @@ flagged frames bridged, the filter; see ``as_take``), each frame run again as a 
 
     .venv/bin/python bench/real_capture.py --mode take --no-fit-start   # the take, no extra start
 
+    .venv/bin/python bench/real_capture.py --keypoints      # silhouettes alone vs + keypoints
+
+``--keypoints``: the videos segmented by our own segmentation (``hullskel segment``'s code:
+``hullskel.worker.takes.video``, one BlazePose tracker per camera, frames in order; cached
+under :data:`CACHE`, outside the repository), and every frame run twice, interleaved, on
+those masks: as they are, and with the segmentation's 2-D landmarks as ``params.keypoints``
+(the body fit's keypoint term), single frames and as a take (``--shared-masks``: the
+shared MediaPipe masks instead of ours, with our keypoints). The reference is triangulated
+from MediaPipe's own 2-D landmarks, BlazePose's as ours: agreement with keypoints in the
+energy is partly circular (the keypoints pull the joints towards where that reference's
+views put them), so the gain is an upper bound of what keypoints bring against an
+independent reference.
+
 Prints per-joint medians, the per-frame median and p90, the share of frames within 50 and
 100 mm, how often left and right agree with the reference, and the pipeline's median ms.
-Every frame is distinct (no input repeats); the rig cache is the only cache touched.
+Every frame is distinct (no input repeats); the rig cache is the only cache touched (and,
+with ``--keypoints``, the segmentation's, which is made once).
 """
 
 from __future__ import annotations
@@ -32,6 +46,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "pose2sim_demo_singleperson" / "silhouettes_mediapipe"
+VIDEOS = DATA.parent / "videos"
+#: Our own segmentation of the videos (masks and landmarks), made once: the footage is
+#: internal-only, so it stays out of the repository.
+CACHE = Path("/tmp/hullskel-bench-cache/pose2sim_segmentation")
 LIMB_JOINTS = tuple(
     f"{s}_{j}"
     for s in ("left", "right")
@@ -96,6 +114,47 @@ def summarise(label: str, per_frame: dict[str, dict], ref: dict) -> dict:
     return out
 
 
+def our_segmentation(
+    rig_json: dict, n_frames: int, cache: Path = CACHE
+) -> dict[str, tuple[dict[str, bytes], dict]]:
+    """{frame name: (PNG masks per camera, ``params.keypoints``)} of the first ``n_frames``
+    frames by our own segmentation of the videos (as ``hullskel segment`` makes them: one
+    tracker per camera over the frames in order, masks fitted to the rig's sizes, the
+    landmarks mapped by ``keypoints.from_blazepose``); read from ``cache`` (:data:`CACHE`)
+    when it holds as many frames."""
+    from hullskel.worker.takes import video as V
+    from hullskel.worker.takes.segmentation import PoseSegmenter
+
+    names = [c["name"] for c in rig_json["cameras"]]
+    done = cache / "done.json"
+    if not (done.is_file() and json.loads(done.read_text())["frames"] >= n_frames):
+        sizes = {c["name"]: (int(c["width"]), int(c["height"])) for c in rig_json["cameras"]}
+        sources = V.match_cameras([VIDEOS / f"{n}.mp4" for n in names], names)
+        t0 = time.perf_counter()
+        n = 0
+        try:
+            for fr in V.segment_sources(sources, sizes, max_frames=n_frames,
+                                        make_segmenter=lambda: PoseSegmenter(num_threads=1)):  # fmt: skip
+                d = cache / f"f{fr.index:03d}"
+                d.mkdir(parents=True, exist_ok=True)
+                for cam, m in fr.masks.items():
+                    (d / f"{cam}.png").write_bytes(V.mask_png(m, 8))
+                (d / V.KEYPOINTS_FILE).write_text(json.dumps(V.frame_keypoints(fr.segmentations)))
+                n += 1
+        finally:
+            for src in sources.values():
+                src.close()
+        done.write_text(json.dumps({"frames": n}))
+        print(f"segmented {n} frames x {len(names)} views in {time.perf_counter() - t0:.0f} s "
+              f"(cached in {cache})")  # fmt: skip
+    out = {}
+    for k in range(n_frames):
+        d = cache / f"f{k:03d}"
+        pngs = {n: (d / f"{n}.png").read_bytes() for n in names}
+        out[d.name] = (pngs, json.loads((d / "keypoints.json").read_text()))
+    return out
+
+
 def as_take(
     rig_json: dict,
     frames: list[tuple[str, dict[str, bytes]]],
@@ -103,6 +162,7 @@ def as_take(
     fps: float,
     hold: int,
     fit_start: bool,
+    frame_params: list[dict | None] | None = None,
 ) -> tuple[dict[str, dict | None], dict]:
     """The frames as the service's take gives them, sent one after the other.
 
@@ -115,6 +175,8 @@ def as_take(
     frames, bridging, the filter).  Each frame is sent once the one before it has ended, so
     every frame but the first has its previous frame to start from (a client that sends
     faster gets fewer: ``previous_joints``).  Only HTTP and the queue are left out.
+    ``frame_params``: each frame's own params (``POST /v1/takes/{id}/frames``' ``params``,
+    e.g. its ``keypoints``), in order.
 
     Returns ``({frame name: joints or None}, stats)``.
     """
@@ -137,10 +199,11 @@ def as_take(
         starts, ms = 0, []
         for slot, (_, pngs) in enumerate(frames):
             take = T.refresh_lengths(takes, take, T.frame_states(takes, store, take))
+            given = frame_params[slot] if frame_params else None
             if fit_start:
-                fparams, held = T.frame_job_params(takes, store, take, slot, None)
+                fparams, held = T.frame_job_params(takes, store, take, slot, given)
             else:
-                fparams, held = T.frame_params(take, None)
+                fparams, held = T.frame_params(take, given)
             starts += "fit_start" in fparams
             job = store.create_job(
                 kind="full",
@@ -202,6 +265,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--no-fit-start", action="store_true", help="the take's frames without the previous pose"
     )
+    ap.add_argument(
+        "--keypoints",
+        action="store_true",
+        help="our segmentation of the videos: silhouettes alone vs + its 2-D keypoints",
+    )
+    ap.add_argument(
+        "--shared-masks", action="store_true", help="--keypoints on the shared MediaPipe masks"
+    )
+    ap.add_argument("--cache", default=str(CACHE), help="--keypoints: the segmentation's cache")
     ap.add_argument("--out", default=str(ROOT / "out" / "bench" / "real_capture.json"))
     args = ap.parse_args(argv)
     if not DATA.is_dir():
@@ -227,6 +299,11 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(a, b, c)
     ]
     report: dict = {"frames": args.frames, "params": params}
+    if args.keypoints:
+        report.update(with_keypoints(args, rig_json, rig, ref, params, (a, b, c), frames))
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(report, indent=2))
+        return 0
     if args.mode in ("both", "single"):
         per_frame, ms = {}, []
         for name, pngs in frames:
@@ -254,6 +331,59 @@ def main(argv: list[str] | None = None) -> int:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(report, indent=2))
     return 0
+
+
+def with_keypoints(args, rig_json, rig, ref, params, abc, shared_frames) -> dict:
+    """``--keypoints``: each frame alone and with its keypoints (interleaved, the order
+    alternating), single frames and as a take; the report's ``keypoints`` part."""
+    from hullskel.worker.io.silhouettes import decode_silhouettes
+    from hullskel.worker.pipeline import run_frame
+
+    a, b, c = abc
+    seg = our_segmentation(rig_json, b, Path(args.cache))
+    names = [f"f{k:03d}" for k in range(a, b, c)]
+    if args.shared_masks:
+        frames = shared_frames
+    else:
+        frames = [(n, seg[n][0]) for n in names]
+    kps = [seg[n][1] for n in names]
+    n_kp = [sum(len(v) for v in k.values()) for k in kps]
+    masks = "shared MediaPipe masks" if args.shared_masks else "our segmentation's masks"
+    print(f"{len(frames)} frames, {masks}; keypoints per frame: median {np.median(n_kp):.0f} "
+          f"of {13 * len(rig.cameras)}")  # fmt: skip
+    out: dict = {"masks": masks}
+    hows = ("silhouettes", "silhouettes+keypoints")
+    if args.mode in ("both", "single"):
+        per = {h: {} for h in hows}
+        ms: dict[str, list[float]] = {h: [] for h in hows}
+        fit_ms: dict[str, list[float]] = {h: [] for h in hows}
+        for i, ((name, pngs), kp) in enumerate(zip(frames, kps, strict=True)):
+            for h in hows if i % 2 == 0 else hows[::-1]:
+                p = {**params, "keypoints": kp} if h == hows[1] else params
+                t0 = time.perf_counter()
+                try:
+                    res = run_frame(rig, decode_silhouettes(rig, pngs), p)
+                    per[h][name] = {j: np.asarray(v, float) for j, v in res["joints"].items()}
+                    fit_ms[h].append(float(res["timings_ms"].get("fit", np.nan)))
+                except Exception as exc:  # noqa: BLE001 - a failed frame is counted, not fatal
+                    print(f"{name} ({h}): {type(exc).__name__}: {exc}", file=sys.stderr)
+                    per[h][name] = None
+                ms[h].append((time.perf_counter() - t0) * 1e3)
+        for h in hows:
+            print(f"{h}: pipeline median {np.median(ms[h]):.0f} ms a frame, fit "
+                  f"{np.nanmedian(fit_ms[h]):.1f} ms")  # fmt: skip
+            out[f"single {h}"] = {
+                **summarise(f"single, {h[12:] or 'alone'}", per[h], ref),
+                "median_ms": float(np.median(ms[h])),
+                "fit_median_ms": float(np.nanmedian(fit_ms[h])),
+            }
+    if args.mode in ("both", "take"):
+        fit_start = not args.no_fit_start
+        for h in hows:
+            fp = [{"keypoints": k} for k in kps] if h == hows[1] else None
+            joints, stats = as_take(rig_json, frames, params, 60.0 / c, args.hold, fit_start, fp)
+            out[f"take {h}"] = {**summarise(f"take, {h[12:] or 'alone'}", joints, ref), **stats}
+    return {"keypoints": out}
 
 
 if __name__ == "__main__":

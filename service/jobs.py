@@ -604,7 +604,7 @@ class JobManager:
         """
         from hullskel.worker.hull.camera import MAX_CAMERAS, RigError
         from hullskel.worker.io.rig_cache import parse_rig_cached
-        from hullskel.worker.params import InputError, parse_params
+        from hullskel.worker.params import InputError, keypoint_camera_errors, parse_params
 
         errors = list(sub.errors)
         for what, parts in (("silhouettes", sub.pngs), ("images", sub.images)):
@@ -700,6 +700,8 @@ class JobManager:
                     }
                 )
             names = set(rig.names)
+            if isinstance(params, dict):  # 2-D keypoints name the rig's cameras too
+                errors += keypoint_camera_errors(params.get("keypoints"), names)
             for name in sorted(set(pngs) - names):
                 errors.append({"loc": [part, name], "msg": f"no camera named {name!r} in the rig"})
             for cam in rig.cameras:

@@ -94,6 +94,14 @@ class Params(_Open):
         description="an extra start for the body fit: all 15 joints (rig units), e.g. the "
         "previous frame's pose; a take's frames get it from the take",
     )
+    keypoints: dict[str, dict[str, list[float]]] | None = Field(
+        None,
+        description="2-D keypoints for the body fit: camera name -> joint name (joint_names) "
+        "-> [x, y, confidence], x and y in the camera's full-resolution pixels (OpenCV's "
+        "convention, pixel centres at integers), confidence 0..1 (0: ignored); a robust "
+        "reprojection term weighted by confidence. A take sent from videos "
+        "(`hullskel take --videos`) carries the segmentation's BlazePose landmarks",
+    )
 
 
 class JobSubmit(BaseModel):

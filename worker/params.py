@@ -58,6 +58,9 @@ class Params:
     # one more start pose for the body fit (joint name -> world position, rig units), e.g.
     # a take's previous frame (hullskel.service.takes.frame_params)
     fit_start: dict[str, np.ndarray] | None = None
+    # 2-D keypoints for the body fit: camera -> joint name -> [x, y, confidence] (full-res
+    # px; hullskel.worker.rigid.fit.keypoints), e.g. a video take's BlazePose landmarks
+    keypoints: dict[str, dict[str, list[float]]] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -81,6 +84,8 @@ class Params:
             out["fit"] = False
         if self.fit_start is not None:
             out["fit_start"] = {n: v.tolist() for n, v in self.fit_start.items()}
+        if self.keypoints is not None:
+            out["keypoints"] = {c: dict(j) for c, j in self.keypoints.items()}
         return out
 
 
@@ -132,6 +137,47 @@ def _parse_fit_start(value: Any) -> dict[str, np.ndarray]:
     return out
 
 
+def _parse_keypoints(value: Any, loc: list) -> dict[str, dict[str, list[float]]]:
+    """``params.keypoints`` checked: a JSON object, camera name -> object of joint names
+    (``JOINT_NAMES``) -> 3 finite numbers ``[x, y, confidence]``, confidence in 0..1.
+    Raises :class:`InputError` naming the bad field (camera names are checked against the
+    rig where the rig is known: :func:`keypoint_camera_errors`)."""
+    from hullskel.worker.joint_set import JOINT_NAMES
+
+    if not isinstance(value, dict):
+        raise InputError(loc, "must be a JSON object: camera name -> {joint: [x, y, confidence]}")
+    out = {}
+    for cam, joints in value.items():
+        if not isinstance(joints, dict):
+            raise InputError([*loc, cam], "must be a JSON object: joint name -> [x, y, confidence]")
+        got = {}
+        for name, v in joints.items():
+            if name not in JOINT_NAMES:
+                raise InputError(
+                    [*loc, cam, name], f"unknown joint; expected {', '.join(JOINT_NAMES)}"
+                )
+            ok = isinstance(v, (list, tuple)) and len(v) == 3
+            ok = ok and all(not isinstance(x, bool) and isinstance(x, (int, float)) for x in v)
+            if not ok or not all(math.isfinite(x) for x in v):
+                raise InputError([*loc, cam, name], "must be 3 finite numbers [x, y, confidence]")
+            if not 0.0 <= v[2] <= 1.0:
+                raise InputError([*loc, cam, name], f"confidence must be in 0..1, got {v[2]!r}")
+            got[name] = [float(x) for x in v]
+        out[cam] = got
+    return out
+
+
+def keypoint_camera_errors(keypoints: Any, names: Any) -> list[dict]:
+    """Errors (``{"loc", "msg"}``) for ``params.keypoints`` cameras not among ``names``
+    (the rig's)."""
+    if not isinstance(keypoints, dict):
+        return []
+    return [
+        {"loc": ["params", "keypoints", c], "msg": f"no camera named {c!r} in the rig"}
+        for c in sorted(set(keypoints) - set(names))
+    ]
+
+
 def parse_params(params: dict[str, Any] | None) -> Params:
     """Validate API.md params; raise :class:`InputError` naming the field."""
     params = params or {}
@@ -178,6 +224,8 @@ def parse_params(params: dict[str, Any] | None) -> Params:
         p.fit = params["fit"]
     if params.get("fit_start") is not None:
         p.fit_start = _parse_fit_start(params["fit_start"])
+    if params.get("keypoints") is not None:
+        p.keypoints = _parse_keypoints(params["keypoints"], ["params", "keypoints"])
     hint = params.get("facing_hint")
     if hint is not None:
         try:
@@ -200,6 +248,7 @@ def parse_params(params: dict[str, Any] | None) -> Params:
             "fill_holes",
             "fit",
             "fit_start",
+            "keypoints",
         )
     }
     return p

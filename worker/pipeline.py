@@ -146,6 +146,7 @@ def fit_stage(
             # model's outline out of it (filled on the fit's coarser levels, cheaper)
             fill_holes=p.fill_holes,
             extra_starts={"fit_start": p.fit_start} if p.fit_start else None,
+            keypoints=p.keypoints,
         )
     except Exception as exc:  # noqa: BLE001 - the fit never fails a frame the rigid stage answered
         clock.lap("fit")

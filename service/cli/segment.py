@@ -7,6 +7,7 @@ Needs the ``video`` extra (LiteRT and the models of ``hullskel fetch-models``); 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -101,6 +102,9 @@ def cmd_segment(args: argparse.Namespace) -> int:
                         od.mkdir(parents=True, exist_ok=True)
                         pic = V.overlay_picture(fr.frames[cam], fr.segmentations[cam])
                         cv2.imwrite(str(od / f"{d.name}.jpg"), pic, [cv2.IMWRITE_JPEG_QUALITY, 85])
+                kps = V.frame_keypoints(fr.segmentations)  # for the fit (params.keypoints)
+                if kps:
+                    (d / V.KEYPOINTS_FILE).write_text(json.dumps(kps))
                 lost = [c for c, s in fr.segmentations.items() if s.landmarks is None]
                 written += 1
                 if total is None or written > total:

@@ -98,10 +98,14 @@ def _take(args: argparse.Namespace, frames: list[Path]) -> int:
             with ProgressBar(len(frames), "sent", enabled=not args.quiet) as bar:
                 for i, folder in enumerate(frames):
                     pngs = {p.stem: p.read_bytes() for p in sorted(folder.glob("*.png"))}
+                    # the segmentation's 2-D keypoints, when `hullskel segment` wrote them
+                    kp = folder / "keypoints.json"
+                    fp = {"keypoints": json.loads(kp.read_text())} if kp.is_file() else None
                     # a full queue (429) is waited out as the server says, by the SDK
                     hs.add_frame(
-                        take.id, silhouettes=pngs, index=i, idempotency_key=f"{take.id}-{i}"
-                    )
+                        take.id, silhouettes=pngs, index=i, params=fp,
+                        idempotency_key=f"{take.id}-{i}",
+                    )  # fmt: skip
                     bar.advance(note=folder.name)
             deadline = time.monotonic() + args.timeout
             with ProgressBar(len(frames), "done", enabled=not args.quiet) as bar:

@@ -68,7 +68,14 @@ def test_segment_three_frames_of_one_video(tmp_path, capsys):
         "cam04",
     ]
     for t in range(3):
-        assert [p.name for p in (out / f"f{t:03d}").iterdir()] == ["cam01.png"]
+        assert sorted(p.name for p in (out / f"f{t:03d}").iterdir()) == [
+            "cam01.png",
+            "keypoints.json",
+        ]
+        # the segmentation's landmarks as params.keypoints, for the body fit
+        kps = json.loads((out / f"f{t:03d}" / "keypoints.json").read_text())
+        assert list(kps) == ["cam01"] and {"left_wrist", "right_knee"} <= set(kps["cam01"])
+        assert all(len(v) == 3 and 0 < v[2] <= 1 for v in kps["cam01"].values())
         got = cv2.imread(str(out / f"f{t:03d}" / "cam01.png"), cv2.IMREAD_UNCHANGED)
         assert got.shape == (1920, 1088) and got.dtype == np.uint8
         assert set(np.unique(got)) <= {0, 255}

@@ -56,7 +56,9 @@ def test_take_videos_on_five_frames_of_the_demo(real_server, tmp_path, capsys, f
     assert sorted(p.name for p in masks.iterdir()) == [f"f00{i}" for i in range(5)] + ["rig.json"]
     assert sorted(p.name for p in (masks / "f000").iterdir()) == [
         f"int_cam0{i}_img.png" for i in range(1, 5)
-    ]
+    ] + ["keypoints.json"]  # the landmarks, sent with each frame as params.keypoints
+    kps = json.loads((masks / "f000" / "keypoints.json").read_text())
+    assert sorted(kps) == [f"int_cam0{i}_img" for i in range(1, 5)]
     text = out.read_text()
     assert text.startswith("HIERARCHY") and "MOTION" in text
     assert "Frames: 5" in text

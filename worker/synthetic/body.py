@@ -89,6 +89,33 @@ class Subject:
         props["chest_base"] = min(props["chest_base"], 0.8 * props["neck"])
         return cls(height, build, props)
 
+    @classmethod
+    def stylised(cls, rng: np.random.Generator | int | None = None) -> Subject:
+        """A figure far from the sheet's proportions (dev bodies: the stand-in for stylised
+        meshes, never a test body): legs 0.70-0.80 of the sheet's for the stature, each arm
+        bone 0.80-1.20, a head 1.3-1.6x as big (``head_size`` scales the head ellipsoid;
+        the neck-to-head-centre length and the head's top grow with it), the trunk taking
+        the rest of the stature; stature 1.45-1.90 m, build 0.9-1.2. Rescaled so that the
+        standing stature is exactly ``height``, as :meth:`random` is."""
+        rng = _rng(rng)
+        height = float(rng.uniform(1450.0, 1900.0))
+        build = float(rng.uniform(0.9, 1.2))
+        legs = float(rng.uniform(0.70, 0.80))
+        head = float(rng.uniform(1.3, 1.6))
+        d = DEFAULT_PROPORTIONS
+        props = dict(d)
+        props["thigh"] = d["thigh"] * legs * float(rng.uniform(0.97, 1.03))
+        props["shank"] = d["shank"] * legs * float(rng.uniform(0.97, 1.03))
+        props["upper_arm"] = d["upper_arm"] * float(rng.uniform(0.8, 1.2))
+        props["forearm"] = d["forearm"] * float(rng.uniform(0.8, 1.2))
+        props["head"] = d["head"] * head
+        props["head_semi"] = d["head_semi"] * head
+        props["head_size"] = head
+        rest = ("ankle_height", "shank", "thigh", "head", "head_semi")
+        props["neck"] = 1.0 - sum(props[k] for k in rest)  # the trunk takes the rest
+        props["chest_base"] = min(props["chest_base"], 0.8 * props["neck"])
+        return cls(height, build, props)
+
     def segment_lengths(self) -> dict[str, float]:
         """Distances between joints (mm), keyed as API.md's ``subject.segment_lengths``."""
         t = TORSO_FRACTION * self.height
@@ -416,7 +443,13 @@ def body_from_joints(
         neck_r,
         neck_r * 0.95,
     )
-    ell("head", J["head"] + 0.006 * H * head[1], head, (0.045 * H, 0.055 * H, 0.064 * H))
+    hs = subject.proportions.get("head_size", 1.0)  # 1 but for Subject.stylised's heads
+    ell(
+        "head",
+        J["head"] + 0.006 * H * hs * head[1],
+        head,
+        (0.045 * H * hs, 0.055 * H * hs, 0.064 * H * hs),
+    )
     for side, sign in (("left", 1.0), ("right", -1.0)):
         sh, el, wr = J[f"{side}_shoulder"], J[f"{side}_elbow"], J[f"{side}_wrist"]
         hp, kn, an = J[f"{side}_hip"], J[f"{side}_knee"], J[f"{side}_ankle"]
@@ -478,7 +511,8 @@ def posed_body(
 ) -> Body:
     """A body in ``pose`` (a parametric name, a ``"source:clip[:frame]"`` name -- see
     :func:`load_pose` -- or a :class:`Pose`) on ``subject`` (default: average adult;
-    ``"random"``: :meth:`Subject.random` from ``rng``), turned by ``yaw_deg`` about +Z.
+    ``"random"``: :meth:`Subject.random` from ``rng``; ``"stylised"``:
+    :meth:`Subject.stylised`, dev bodies), turned by ``yaw_deg`` about +Z.
 
     Parametric poses stand with the lowest body point on the floor (z = 0), the hip
     midpoint above the origin; mocap frames keep the clip's root position (scaled to
@@ -487,9 +521,11 @@ def posed_body(
     """
     rng = _rng(rng)
     if isinstance(subject, str):
-        if subject != "random":
-            raise ValueError(f"subject must be a Subject, None or 'random', got {subject!r}")
-        subject = Subject.random(rng)
+        if subject not in ("random", "stylised"):
+            raise ValueError(
+                f"subject must be a Subject, None, 'random' or 'stylised', got {subject!r}"
+            )
+        subject = Subject.random(rng) if subject == "random" else Subject.stylised(rng)
     subject = subject or Subject()
     from hullskel.worker.synthetic.mocap import load_pose  # mocap builds on Pose and Subject
 

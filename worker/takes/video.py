@@ -329,6 +329,24 @@ def segment_sources(
         i += 1
 
 
+#: A frame folder's 2-D keypoints (``params.keypoints``, JSON), beside its masks.
+KEYPOINTS_FILE = "keypoints.json"
+
+
+def frame_keypoints(segmentations: Mapping[str, Segmentation]) -> dict[str, dict[str, list]]:
+    """``params.keypoints`` of one take frame: each camera's BlazePose landmarks mapped to our
+    joints (``hullskel.worker.rigid.fit.keypoints.from_blazepose``), for the body fit's
+    keypoint term; cameras where nobody was found are left out."""
+    from hullskel.worker.rigid.fit.keypoints import from_blazepose
+
+    out = {}
+    for cam, seg in segmentations.items():
+        joints = from_blazepose(seg.landmarks)
+        if joints:
+            out[cam] = joints
+    return out
+
+
 def frame_folder_name(index: int, total: int | None) -> str:
     """``f000``, ``f001``, ... (more digits when the take has 1000 frames or more)."""
     digits = max(3, len(str(max(0, (total or 0) - 1))))

@@ -588,11 +588,12 @@ def _views_kernel(
 #: Prior weights, px-equivalents: per radian of a joint rotation away from the start, per
 #: unit (sine) of a joint-limit violation.
 W_REG, W_KNEE, W_HIP, W_TWIST, W_HEAD = 4.0, 60.0, 40.0, 40.0, 40.0
-#: Free segment lengths: px-equivalents per unit of relative change from the given
-#: (anthropometric) length. The trunk segments (``W_LEN_TRUNK``) each on its own: held
-#: hard where the joints lie deep in the trunk (torso_hip: with less, the pelvis widened
-#: into silhouette noise, +10-25 %; torso_neck: grew 10 % with the arms raised over the
-#: head); each limb's two bones by their mean change (``W_LIMB_TOTAL``: weak, the
+#: Free segment lengths: px-equivalents per unit of relative change from the model's
+#: length (the given one; free, the anthropometric prior with the limbs and the trunk
+#: measured on the rigid joints, ``solve.measured_lengths``). The trunk segments
+#: (``W_LEN_TRUNK``) each on its own: held hard where the joints lie deep in the trunk
+#: (torso_hip: with less, the pelvis widened into silhouette noise, +10-25 %; torso_neck:
+#: grew 10 % with the arms raised over the head); each limb's two bones by their mean change (``W_LIMB_TOTAL``: weak, the
 #: silhouettes see the limb's end: a 10 % longer arm moves the hand by 5-8 px in every
 #: view) and their difference (``W_LIMB_SPLIT``: strong, a straight limb does not show
 #: where along it the knee or elbow is: with 15, straight legs sent the knee to the
@@ -619,7 +620,8 @@ def _length_prior_matrix() -> np.ndarray:
 
 W_LEN = _length_prior_matrix()
 #: Relative length change beyond which a hinge (:data:`W_LEN_BOUND` px per unit) holds
-#: it: a length outside 0.65..1.35 of the anthropometric one is not a body's.
+#: it: a length outside 0.65..1.35 of the model's (the prior, or the rigid stage's
+#: measurement, itself within ``solve.MEASURED_CLIP`` of the prior) is not this body's.
 LEN_BOUND, W_LEN_BOUND = 0.35, 500.0
 
 

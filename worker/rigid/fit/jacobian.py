@@ -55,16 +55,17 @@ GEO_STEP_FREE = np.r_[GEO_STEP, np.full(N_LENGTHS, 1e-6)]
 
 
 def residuals_and_jacobian(
-    model: BodyModel, views: list[View], theta: np.ndarray
+    model: BodyModel, views: list[View], theta: np.ndarray, keypoints=None
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """(residuals ``(N,)``, Jacobian ``(N, P)``, number of image residuals) at ``theta``;
-    the residuals are those of ``energy.residuals(model, views, theta[None])``."""
-    r, (jouts, jcovs, jp), n_img = _linearise(model, views, theta, -1.0)
+    the residuals are those of ``energy.residuals(model, views, theta[None])`` (then, with
+    ``keypoints`` (``keypoints.Keypoints``), the keypoint term's, after the priors')."""
+    r, (jouts, jcovs, jp), n_img = _linearise(model, views, theta, -1.0, keypoints=keypoints)
     return r, np.concatenate([*jouts, *jcovs, jp], axis=0), n_img
 
 
 def normal_equations(
-    model: BodyModel, views: list[View], theta: np.ndarray, huber: float
+    model: BodyModel, views: list[View], theta: np.ndarray, huber: float, keypoints=None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(residuals ``(N,)``, ``J^T W J`` ``(P, P)``, ``J^T W r`` ``(P,)``, number of image
     residuals) at ``theta``, ``W`` the IRLS weights of the Huber loss at ``huber`` (px) on
@@ -74,19 +75,20 @@ def normal_equations(
     its rows per capsule in the capsule's six 2-D primitives as it makes them and adds
     each capsule's sum to the normal equations once, over the parameters the capsule
     moves with only (a dozen of the 27-35 columns; and a third of the rows are all zero:
-    covered samples, outline points inside the silhouette)."""
+    covered samples, outline points inside the silhouette). ``keypoints``: as
+    :func:`residuals_and_jacobian` (their rows at unit weight, as the priors')."""
     P = len(theta)
     H = np.zeros((P, P))
     g = np.zeros(P)
-    r, (_, _, jp), n_img = _linearise(model, views, theta, float(huber), H, g)
+    r, (_, _, jp), n_img = _linearise(model, views, theta, float(huber), H, g, keypoints)
     _finish_normal(H, g, np.ascontiguousarray(jp), r[n_img:])
     return r, H, g, n_img
 
 
-def _linearise(model, views, theta, huber, H=None, g=None):
-    """(residuals, (per-view E_out Jacobians, per-view E_cover Jacobians, the priors'),
-    n_img); ``huber`` >= 0 accumulates the image rows into ``H``, ``g`` instead (the
-    per-view Jacobians come back empty)."""
+def _linearise(model, views, theta, huber, H=None, g=None, keypoints=None):
+    """(residuals, (per-view E_out Jacobians, per-view E_cover Jacobians, the priors' and
+    the keypoints'), n_img); ``huber`` >= 0 accumulates the image rows into ``H``, ``g``
+    instead (the per-view Jacobians come back empty)."""
     theta = np.asarray(theta, dtype=np.float64)
     step = GEO_STEP if len(theta) == N_PARAMS else GEO_STEP_FREE
     T = np.vstack([theta[None], theta[None] + np.diag(step)])
@@ -100,12 +102,23 @@ def _linearise(model, views, theta, huber, H=None, g=None):
         H, g = np.zeros((1, 1)), np.zeros(1)
     pri = prior_residuals(model, T, pose)
     jp = ((pri[1:] - pri[0]) / step[:, None]).T
+    rp = pri[0]
+    if keypoints is not None and len(keypoints):
+        # the keypoint term's rows after the priors' (unit weight: already robustified),
+        # through the joints' derivatives of the same forward difference; fused, straight
+        # into H, g (``_finish_normal`` reads only the priors' rows of the residuals)
+        dJ = (pose.joints[1:] - pose.joints[0]) / step[:, None, None]
+        fused = huber >= 0.0
+        rk, jk = keypoints.linearise(pose.joints[0], dJ, *((H, g) if fused else ()))
+        rp = np.r_[rp, rk]
+        if not fused:
+            jp = np.vstack([jp, jk])
     packed = getattr(views, "packed", None)
     if huber >= 0.0 and packed is not None:  # every view in one call
         r_img = _views_normal_kernel(
             *packed, A, B, dA, dB, radii, STATIONS, float(huber), H, g
         )  # fmt: skip
-        return np.concatenate([r_img, pri[0]]), ([], [], jp), len(r_img)
+        return np.concatenate([r_img, rp]), ([], [], jp), len(r_img)
     outs, jouts, covs, jcovs = [], [], [], []
     for v in views:
         o, jo, c, jc = _view_jacobian_kernel(
@@ -117,7 +130,7 @@ def _linearise(model, views, theta, huber, H=None, g=None):
         covs.append(c)
         jcovs.append(jc)
     n_img = sum(len(o) for o in outs) + sum(len(c) for c in covs)
-    r = np.concatenate([*outs, *covs, pri[0]])
+    r = np.concatenate([*outs, *covs, rp])
     return r, (jouts, jcovs, jp), n_img
 
 

@@ -4,10 +4,14 @@
 every labelling hypothesis (as the rigid stage labelled them; arms swapped left/right; legs
 swapped; both; when a hand is up by the head, each other upper chain taken as the head;
 when both hands are above the head, an arms-up body at three statures and its mirror,
-since the rigid stage then takes its stature from the hands), fits each for a few
+since the rigid stage then takes its stature from the hands; when the body is not
+upright, starts built along its chains for the rigid labels and the other plausible
+assignments of head, hands and feet, each mirrored, :func:`relabel_hypotheses`), fits each for a few
 iterations on the 1/4 pyramid level, keeps the best two, finishes them on the 1/2 level
 and answers the lower energy; with ``free_lengths`` the winner then goes on with its eight
-segment lengths free too (:data:`LENGTH_LEVELS`). More starts (a take's previous frame)
+segment lengths free too (:data:`LENGTH_LEVELS`), from the limb and trunk lengths the rigid
+stage measured (:func:`measured_lengths`; the stature from its chain where that is the
+longer, :func:`chain_stature`) rather than from the anthropometric sheet's alone. More starts (a take's previous frame)
 come in as ``extra_starts``. A hypothesis that relabels the rigid stage's chains must win
 by a margin (:data:`LR_MARGIN` times the rigid stage's left/right confidence for a
 left/right swap, :data:`ALT_MARGIN` for another head or arms-up).
@@ -89,6 +93,33 @@ LENGTH_ITERS = 6
 #: dev frames of ~100 came out 25-30 mm worse (the lengths moved before the pose had
 #: settled on the fine level).
 LONE_FREE = False
+#: Free lengths start from the rigid stage's own measurement, and are pulled to it, where
+#: its joints show one (:func:`measured_lengths`): each limb's whole length (hip to ankle,
+#: shoulder to wrist, left and right averaged) and the trunk's (torso to neck), within
+#: :data:`MEASURED_CLIP` of the anthropometric prior; a limb's two bones keep the prior's
+#: split (a straight limb does not show where its knee or elbow is). From the sheet's
+#: lengths the fit does not find a body far from them (a local minimum: started from the
+#: true lengths it reaches a lower energy): on the dev split's stylised figures (legs
+#: 0.70-0.80 of the sheet's) the long-legged start settled with the hips 126 mm high, the
+#: legs 1.27x and the trunk 0.84x the truth; dev fit MPJPE 49.8 / 74.5 / 67.9 mm (clean 7,
+#: noise 7, 4 cameras) -> 22.0 / 56.9 / 42.4, MakeHuman 40.9 / 47.5 / 74.5 -> 24.4 / 36.2 /
+#: 72.1 (with :data:`CHAIN_PARTS`), the generator's other groups within 1 mm.
+MEASURED_CLIP = (0.7, 1.3)
+#: ... less this share (log): the rigid joints measure a chain to ~4-8 %, about as much as
+#: people differ from the sheet, so a measurement that close leaves the prior alone (on
+#: 90 more dev frames of average and random subjects the whole measurement cost 1-2 mm a
+#: group against the prior; with this dead band they are as with the prior alone, and
+#: the stylised figures keep most of their gain).
+MEASURED_DEADBAND = 0.08
+#: The lengths measured so, each group by one factor.
+MEASURED = (("hip_knee", "knee_ankle"), ("shoulder_elbow", "elbow_wrist"), ("torso_neck",))
+#: Free lengths: where the rigid stage's chain from the ankles to the head centre is longer
+#: than the stature (the hull's extent along up) gives it, the stature is taken from the
+#: chain (:func:`chain_stature`): a crouched or jumping body's extent is short of its
+#: stature (MakeHuman dev jumps: 1172 mm for 1600), and every prior and the shape scale
+#: with it (dev MakeHuman, with the measured lengths: 36.4 / 41.4 / 65.1 -> 31.7 / 39.3 /
+#: 62.7 mm; the other dev groups within 1 mm).
+CHAIN_PARTS = ("hip_knee", "knee_ankle", "torso_neck", "neck_head")
 #: "winner": the finalists' fixed-length fine fits only rank them (the winner goes on with
 #: its lengths free), so they stop after this many iterations (3 of up to 8: ~3 fewer
 #: iterations a frame, no worse on the dev frames).
@@ -269,6 +300,7 @@ def levenberg_marquardt(
     jacobian: str = "analytic",
     state: dict | None = None,
     rel_stop: float = REL_STOP,
+    keypoints=None,
 ) -> tuple[np.ndarray, float, int]:
     """(theta, cost, iterations done) after at most ``iterations`` LM steps.
 
@@ -278,8 +310,19 @@ def levenberg_marquardt(
 
     ``jacobian``: "analytic" (the normal equations of the analytic Jacobian, fused:
     :func:`hullskel.worker.rigid.fit.jacobian.normal_equations`) or "fd" (the batched
-    forward differences of :data:`FD_STEP` and :func:`_normal_equations`, the naive twin)."""
+    forward differences of :data:`FD_STEP` and :func:`_normal_equations`, the naive twin).
+
+    ``keypoints``: a ``keypoints.Keypoints`` whose robust reprojection term joins the cost
+    (its rows after the priors', in both Jacobians)."""
     theta = np.asarray(theta0, dtype=np.float64).copy()
+    kp = keypoints if keypoints is not None and len(keypoints) else None
+
+    def all_residuals(T: np.ndarray) -> tuple[np.ndarray, int]:
+        R, n = residuals(model, views, T)
+        if kp is None:
+            return R, n
+        return np.hstack([R, kp.residuals(model.pose(T).joints)]), n
+
     if jacobian not in ("analytic", "fd"):
         raise ValueError(f"jacobian must be 'analytic' or 'fd', got {jacobian!r}")
 
@@ -288,10 +331,10 @@ def levenberg_marquardt(
         weights of the Huber loss at ``r``."""
         if jacobian == "analytic":
             # fused: the Jacobian's rows go into the normal equations as they are made
-            return normal_equations(model, views, th, HUBER_PX)
+            return normal_equations(model, views, th, HUBER_PX, kp)
         h = _fd_step(len(th))
         T = np.vstack([th[None], th[None] + np.diag(h)])
-        R, n = residuals(model, views, T)
+        R, n = all_residuals(T)
         J = np.ascontiguousarray(((R[1:] - R[0]) / h[:, None]).T)
         _, w = _huber(R[0], n)
         # compiled, not BLAS: a threaded BLAS on a loaded machine costs ~10x on this size;
@@ -305,7 +348,7 @@ def levenberg_marquardt(
     for _ in range(iterations):
         lams = tuple(lam * f for f in LM_TRIALS)
         trial = theta[None] + _damped_steps(A, g, lams)
-        Rt, _ = residuals(model, views, trial)
+        Rt, _ = all_residuals(trial)
         ct = _costs(Rt, n_img)
         k = int(np.argmin(ct))
         done += 1
@@ -404,6 +447,7 @@ def hypotheses(
     if not segments:
         return out
     up = np.asarray(up, float) / max(np.linalg.norm(up), 1e-12)
+    out += relabel_hypotheses(J, segments, lengths, up)
     neck = J["neck"]
     spine = np.asarray(segments.get("spine", []), float).reshape(-1, 3)
     arms = {
@@ -490,6 +534,215 @@ def arms_up_hypotheses(
     return out
 
 
+def measured_lengths(
+    start: dict[str, np.ndarray],
+    prior: dict[str, float],
+    clip: tuple[float, float] = MEASURED_CLIP,
+    deadband: float = MEASURED_DEADBAND,
+) -> dict[str, float]:
+    """The eight segment lengths (world units) the free-length fit starts from: ``prior``
+    (anthropometric, the rigid stage's stature) with each group of :data:`MEASURED` (the
+    legs, the arms, ``torso_neck``) scaled towards its length on the start joints
+    ``start`` (the rigid stage's, measured on the hull's paths): by the ratio of the two
+    within ``clip``, its log less ``deadband`` towards 0 (0: the measurement itself); a
+    limb's two bones by one factor, so its split stays the prior's."""
+    m = segment_lengths_of(start)
+    out = dict(prior)
+    for group in MEASURED:
+        have = sum(float(m[k]) for k in group)
+        want = sum(float(prior[k]) for k in group)
+        if not (have > 0.0 and want > 0.0 and math.isfinite(have)):
+            continue
+        lf = math.log(float(np.clip(have / want, *clip)))
+        f = math.exp(math.copysign(max(abs(lf) - deadband, 0.0), lf))
+        for k in group:
+            out[k] = float(prior[k]) * f
+    return out
+
+
+def chain_stature(start: dict[str, np.ndarray], prior: dict[str, float], height: float) -> float:
+    """The stature (world units) the start joints' chain from the ankles to the head
+    centre gives (legs, ``torso_neck``, ``neck_head``: :data:`CHAIN_PARTS`), over the share
+    of ``height`` the ``prior`` lengths give that chain (0.836 for the sheet's); ``height``
+    where the joints do not give one."""
+    m = segment_lengths_of(start)
+    have = sum(float(m[k]) for k in CHAIN_PARTS)
+    want = sum(float(prior[k]) for k in CHAIN_PARTS) / float(height)
+    return have / want if have > 0.0 and want > 0.0 and math.isfinite(have) else float(height)
+
+
+#: The rigid stage's trunk (hip midpoint to neck) at a cosine with up below this is a body
+#: that is not upright (as the rigid stage's ``UPRIGHT_COS``, 53 deg): its chains' labels
+#: are in doubt, and :func:`relabel_hypotheses` tries the others.
+RELABEL_COS = 0.6
+#: Starts tried, each with its mirror: the rigid labels rebuilt, and the most plausible
+#: relabellings by :func:`_reach_excess`.
+RELABEL_KEEP = 3
+#: A relabelling whose chain ends lie farther than their limbs reach, by more than this
+#: many leg lengths (hip to ankle) in all, is not tried.
+RELABEL_SLACK = 0.5
+#: The head's centre lies this many statures short of its chain's end (as the rigid stage's
+#: ``HEAD_BELOW_SKELETON_END``).
+HEAD_PAST_CHAIN_END = 0.03
+#: An arm's and a leg's chain reach this many times shoulder-to-wrist and hip-to-ankle
+#: (ANTHROPOMETRY.md: a hand is 0.108 H, 0.33 of the arm's 0.33 H; a foot's toes lie
+#: 0.12 H beyond the ankle, 0.25 of the leg's 0.49 H).
+CHAIN_REACH = (1.33, 1.25)
+_CHAINS = ("spine", "left_arm", "right_arm", "left_leg", "right_leg")
+
+
+def _reflect(p: np.ndarray, centre: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """``p`` mirrored through the plane through ``centre`` normal to the unit ``axis``."""
+    return p - 2.0 * float((p - centre) @ axis) * axis
+
+
+def _limb_to(
+    base: np.ndarray, path: np.ndarray, l1: float, l2: float, beyond: float, fallback: np.ndarray
+):
+    """Two joints (middle, distal) of a limb from ``base`` along a chain whose far end
+    ``path[-1]`` lies ``beyond`` (world: the hand or foot) past the distal joint: the
+    distal joint towards the chain point that far back from the end, the middle joint
+    towards the point ``l2`` back from there (the limb bends where its chain does), bone
+    lengths ``l1``, ``l2``; straight out to an end beyond reach. Only directions matter
+    to the fit's start."""
+    from hullskel.worker.rigid.joints import step_along
+
+    if len(path) < 2:
+        tip = path[-1] if len(path) else base + (l1 + l2) * fallback
+        u = _unit3(tip - base, fallback)
+        return base + l1 * u, base + (l1 + l2) * u
+    rev = path[::-1]
+    end, k, _ = step_along(rev, rev[0], beyond)
+    if float(np.linalg.norm(end - base)) >= l1 + l2:
+        u = _unit3(end - base, fallback)
+        return base + l1 * u, base + (l1 + l2) * u
+    bend = step_along(rev, end, l2, start=k)[0]
+    mid = base + l1 * _unit3(bend - base, _unit3(end - base, fallback))
+    return mid, mid + l2 * _unit3(end - mid, fallback)
+
+
+def _reach_excess(ends: dict[str, np.ndarray], J: dict[str, np.ndarray], L: dict[str, float]):
+    """How far (world) the chain ends labelled hands, feet and head in ``ends`` lie beyond
+    what their limbs reach from ``J``'s shoulders, hips and neck, summed."""
+    ex = max(0.0, float(np.linalg.norm(ends["spine"] - J["neck"])) - 1.5 * L["neck_head"])
+    # a chain runs on through the hand or the foot: to the fingertips or the toes
+    arm = CHAIN_REACH[0] * (L["shoulder_elbow"] + L["elbow_wrist"])
+    leg = CHAIN_REACH[1] * (L["hip_knee"] + L["knee_ankle"])
+    for side in ("left", "right"):
+        ex += max(0.0, float(np.linalg.norm(ends[f"{side}_arm"] - J[f"{side}_shoulder"])) - arm)
+        ex += max(0.0, float(np.linalg.norm(ends[f"{side}_leg"] - J[f"{side}_hip"])) - leg)
+    return ex
+
+
+def relabel_hypotheses(
+    J: dict[str, np.ndarray],
+    segments: dict[str, np.ndarray],
+    lengths: dict[str, float],
+    up: np.ndarray,
+) -> list[tuple[str, dict[str, np.ndarray]]]:
+    """Starts for a body that is not upright (its trunk more than 53 deg from ``up``, or an
+    upright answer whose chains end beyond its limbs' reach): the rigid stage labelled its
+    five chains (spine, arms, legs) from the shape alone, and may have taken a leg for an
+    arm or the head's end of the trunk for the pelvis', or placed the joints off its
+    chains. Each assignment of the five chain ends to head, hands and feet is a start
+    built from the chains (:func:`_start_from_ends`): the rigid stage's own labels
+    (``head_from_spine_rebuilt``) and the :data:`RELABEL_KEEP` - 1 other assignments whose
+    ends their limbs reach best (``head_from_<chain>_legs_from_<chain>_<chain>``), each
+    also mirrored (``..._mirrored``: left and right exchanged). All are ranked as
+    relabellings (``ALT_MARGIN``, the prior lengths). An upright answer whose chains its
+    limbs reach gets none (nothing added to its fit)."""
+    import itertools
+
+    paths = {k: np.asarray(segments.get(k, []), float).reshape(-1, 3) for k in _CHAINS}
+    if any(len(p) == 0 for p in paths.values()):
+        return []
+    hip_mid = 0.5 * (J["left_hip"] + J["right_hip"])
+    a = J["neck"] - hip_mid
+    if np.linalg.norm(a) < 1e-9:
+        return []
+    leg = lengths["hip_knee"] + lengths["knee_ankle"]
+    if float(a @ up) >= RELABEL_COS * float(np.linalg.norm(a)):
+        # upright: the rigid stage's labels lean on up, and hold -- unless its chains end
+        # beyond its limbs' reach (a body curled upside down in a roll, taken as upright)
+        labelled = {k: p[-1] for k, p in paths.items()}
+        if _reach_excess(labelled, J, lengths) <= RELABEL_SLACK * leg:
+            return []
+    a = a / np.linalg.norm(a)
+    centre = 0.5 * (J["neck"] + hip_mid)
+    cands = []
+    own: list[tuple[str, dict[str, np.ndarray]]] = []
+    for head in _CHAINS:
+        rest = [c for c in _CHAINS if c != head]
+        for legs in itertools.combinations(rest, 2):
+            arms = tuple(c for c in rest if c not in legs)
+            H, ex = _start_from_ends(J, paths, head, arms, legs, a, centre, lengths)
+            if head == "spine" and legs == ("left_leg", "right_leg"):
+                # the rigid stage's own labels, its joints placed anew along its chains:
+                # ranked as a relabelling (with its margin, from the prior lengths; without
+                # them it won wrongly on dev crawls and spins, 21 -> 98 mm)
+                own = [("head_from_spine_rebuilt", H)]
+                own.append(("head_from_spine_rebuilt_mirrored", _swap(H, _ARM + _LEG)))
+            elif ex <= RELABEL_SLACK * leg:
+                cands.append((ex, f"head_from_{head}_legs_from_{legs[0]}_{legs[1]}", H))
+    cands.sort(key=lambda c: c[0])
+    out = own
+    for _, name, H in cands[: RELABEL_KEEP - 1]:
+        out += [(name, H), (f"{name}_mirrored", _swap(H, _ARM + _LEG))]
+    return out
+
+
+def _start_from_ends(
+    J: dict[str, np.ndarray],
+    paths: dict[str, np.ndarray],
+    head: str,
+    arms: tuple[str, str],
+    legs: tuple[str, str],
+    a: np.ndarray,
+    centre: np.ndarray,
+    L: dict[str, float],
+) -> tuple[dict[str, np.ndarray], float]:
+    """Start joints with the chain ``head`` ending in the head, ``arms`` in the hands and
+    ``legs`` in the feet, and how far those ends lie beyond reach (:func:`_reach_excess`).
+
+    The trunk keeps the rigid stage's line ``a`` (unit, pelvis to neck, through
+    ``centre``), turned end for end when the head's chain ends on the pelvis' side (the
+    trunk joints mirrored through ``centre``), and slides along it until the head is
+    where its chain ends; each limb reaches from its shoulder or hip towards its chain's
+    end (:func:`_limb_to`), the nearer end to the left one."""
+    ends = {k: p[-1] for k, p in paths.items()}
+    trunk = ("torso", "neck", "left_shoulder", "right_shoulder", "left_hip", "right_hip")
+    flip = float((ends[head] - centre) @ a) < 0.0
+    axis = -a if flip else a
+    H = dict(J)
+    if flip:
+        H.update({n: _reflect(J[n], centre, a) for n in trunk})
+    # the head's chain ends inside the head a little past its centre (the rigid stage's
+    # HEAD_BELOW_SKELETON_END, 0.03 statures; a leg is 0.491 statures)
+    past = HEAD_PAST_CHAIN_END * (L["hip_knee"] + L["knee_ankle"]) / 0.491
+    slide = float((ends[head] - H["neck"]) @ axis) - L["neck_head"] - past
+    for n in trunk:
+        H[n] = H[n] + slide * axis
+    H["head"] = H["neck"] + L["neck_head"] * _unit3(ends[head] - H["neck"], axis)
+    lab = {"spine": ends[head]}
+    for kind, pair, bones in (
+        ("arm", arms, ("shoulder", "elbow", "wrist")),
+        ("leg", legs, ("hip", "knee", "ankle")),
+    ):
+        base = [H[f"{s}_{bones[0]}"] for s in ("left", "right")]
+        e0, e1 = ends[pair[0]], ends[pair[1]]
+        keep = np.linalg.norm(e0 - base[0]) + np.linalg.norm(e1 - base[1])
+        swap = np.linalg.norm(e1 - base[0]) + np.linalg.norm(e0 - base[1])
+        order = pair if keep <= swap else pair[::-1]
+        l1, l2 = L[f"{bones[0]}_{bones[1]}"], L[f"{bones[1]}_{bones[2]}"]
+        beyond = (CHAIN_REACH[kind == "leg"] - 1.0) * (l1 + l2)
+        for side, c, b in zip(("left", "right"), order, base, strict=True):
+            lab[f"{side}_{kind}"] = ends[c]
+            H[f"{side}_{bones[1]}"], H[f"{side}_{bones[2]}"] = _limb_to(
+                b, paths[c], l1, l2, beyond, -axis
+            )
+    return H, _reach_excess(lab, H, L)
+
+
 def _unit3(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     n = float(np.linalg.norm(v))
     return v / n if n > 1e-9 else np.asarray(fallback, float)
@@ -516,6 +769,7 @@ def fit_body(
     extra_starts: dict[str, dict[str, np.ndarray]] | None = None,
     free_lengths: bool | None = None,
     fill_holes: int | None = 0,
+    keypoints: dict[str, dict[str, Any]] | None = None,
 ) -> FitResult:
     """Fit the body model to the silhouettes from the rigid stage's joints ``start``.
 
@@ -532,12 +786,22 @@ def fit_body(
     units), e.g. a take's previous frame; each is one more hypothesis, named
     ``"extra:<name>"`` in the result, ranked without a relabelling margin.
     ``free_lengths``: fit the eight segment lengths too (left and right shared), from
-    ``lengths`` as the prior (``energy.W_LEN``, within ``energy.LEN_BOUND``); False holds
+    ``lengths`` as the prior, measured on ``start`` where it shows them
+    (:func:`measured_lengths`: limbs and trunk, for the hypotheses that keep the rigid
+    stage's chains; pulled to those by ``energy.W_LEN``, within ``energy.LEN_BOUND``); False holds
     them (the subject's lengths were given); None: free when ``scale_free``. The result's
     ``lengths`` are those of the fitted joints. ``fill_holes``: silhouette holes up to
     this many px are filled first, as the carve fills them (``params.fill_holes``, see
     :func:`hullskel.worker.rigid.fit.energy.make_views`; 0: the silhouettes as given).
+    ``keypoints``: 2-D keypoints (``params.keypoints``: camera -> joint -> ``[x, y,
+    confidence]``, full-res px): their robust reprojection term
+    (:mod:`hullskel.worker.rigid.fit.keypoints`) joins the energy of every fit, and the
+    hypotheses are ranked with it outside the relabelling margins (the margins weigh the
+    silhouettes' say against the rigid stage's labels; keypoints are evidence of their own).
     """
+    from hullskel.worker.rigid.fit.keypoints import make_keypoints
+
+    kp = make_keypoints(rig, keypoints)
     if prune is None:
         prune = jacobian != "fd"
     if free_lengths is None:
@@ -548,6 +812,15 @@ def fit_body(
     t0 = time.perf_counter()
     up = np.asarray(rig.up if up is None else up, dtype=np.float64)
     L = dict(lengths) if lengths else segment_lengths_of(start)
+    Lm = L  # the lengths of the hypotheses on the rigid stage's own chains
+    if free_lengths:
+        # a bent body's extent along up is short of its stature: the priors and the shape
+        # scale with the stature its measured chain gives where that is the larger
+        H2 = chain_stature(start, L, height)
+        if H2 > height:
+            L = {k: v * (H2 / height) for k, v in L.items()}
+            height = H2
+        Lm = measured_lengths(start, L)
     # each level from the images (a coarse mask made from the fine one's is biased by the
     # double rounding: +20 % coarse energy, enough to reorder hypotheses)
     halves: dict = {}  # the half-resolution resize, shared by the two levels
@@ -561,6 +834,9 @@ def fit_body(
     base = BodyModel(start, L, height, up)
     rscale = estimate_radius_scale(base, fine)
     hyps = hypotheses(start, segments, L, up, ARMS_UP_SCALES if scale_free else (1.0,))
+    # the hypotheses on the rigid stage's own chains start from its measurement of them;
+    # a relabelling (another head, arms up) has none, the prior stands
+    measured = {h[0] for h in hyps if not h[0].startswith(("head_from", "arms_up"))}
     for name, joints in (extra_starts or {}).items():
         missing = [n for n in JOINT_NAMES if n not in joints]
         if missing:
@@ -572,24 +848,35 @@ def fit_body(
     # with the rigid stage's own left/right confidence (its anatomy rules are good; the
     # silhouettes tell left from right only by the feet and the joint limits)
     lr_conf = float((rigid_confidence or {}).get("left_right", 0.0))
+    kp_costs: dict = {}
+
+    def kp_cost(run: tuple) -> float:
+        """The keypoint term's share of a run's cost (0 without keypoints)."""
+        if kp is None:
+            return 0.0
+        key = (run[1], run[3].tobytes())
+        if key not in kp_costs:
+            kp_costs[key] = float(kp.cost(run[2].pose(run[3][None]).joints)[0])
+        return kp_costs[key]
 
     def rank(run: tuple) -> float:
         name = run[1]
+        k = kp_cost(run)
         if name.startswith(("head_from", "arms_up")):  # the rigid stage's chains relabelled
-            return run[0] * (1.0 + ALT_MARGIN + LR_MARGIN * lr_conf * any(_lr_of(name)))
-        return run[0] * (1.0 + LR_MARGIN * lr_conf * any(_lr_of(name)))
+            return (run[0] - k) * (1.0 + ALT_MARGIN + LR_MARGIN * lr_conf * any(_lr_of(name))) + k
+        return (run[0] - k) * (1.0 + LR_MARGIN * lr_conf * any(_lr_of(name))) + k
 
     runs = []
     iters = 0
     first = min(PRUNE_AFTER, coarse_iters) if prune else coarse_iters
     for name, J0, *factor in hyps:
         f = factor[0] if factor else 1.0
-        Lf = {k: v * f for k, v in L.items()}
+        Lf = {k: v * f for k, v in (Lm if name in measured else L).items()}
         model = BodyModel(J0, Lf, height * f, up, rscale)
         st: dict = {}
         th, cost, n = levenberg_marquardt(
             model, coarse, np.zeros(n_coarse), first, jacobian=jacobian, state=st,
-            rel_stop=rel_stop,
+            rel_stop=rel_stop, keypoints=kp,
         )  # fmt: skip
         iters += n
         runs.append((cost, name, model, th, st))
@@ -602,7 +889,7 @@ def fit_body(
                 continue
             th, cost, n = levenberg_marquardt(
                 model, coarse, th, coarse_iters - first, st["lam"], jacobian=jacobian,
-                rel_stop=rel_stop,
+                rel_stop=rel_stop, keypoints=kp,
             )  # fmt: skip
             iters += n
             runs[i] = (cost, name, model, th, st)
@@ -625,7 +912,7 @@ def fit_body(
         else:
             its = fine_iters
         th2, cost2, n = levenberg_marquardt(
-            model, fine, th, its, jacobian=jacobian, rel_stop=rel_stop
+            model, fine, th, its, jacobian=jacobian, rel_stop=rel_stop, keypoints=kp
         )
         iters += n
         finals.append((cost2, name, model, th2))
@@ -635,12 +922,14 @@ def fit_body(
     if free_lengths and len(theta) == N_PARAMS:
         theta, best_cost, n = levenberg_marquardt(
             model, fine, np.r_[theta, np.zeros(N_LENGTHS)], LENGTH_ITERS, jacobian=jacobian,
-            rel_stop=rel_stop,
+            rel_stop=rel_stop, keypoints=kp,
         )  # fmt: skip
         iters += n
     R, n_img = residuals(model, fine, theta[None])
     n_res = max(n_img, 1)
-    energy = best_cost / n_res
+    # the silhouettes' (and priors') part: a take flags frames by it, as without keypoints
+    kp_final = kp_cost((best_cost, best_name, model, theta))
+    energy = (best_cost - kp_final) / n_res
     if len(finals) > 1:
         gap = (rank(finals[1]) - rank(finals[0])) / max(ranked_cost, 1e-9)
     else:  # the coarse margin (at least FINISH_WITHIN - 1) stands for the gap
@@ -655,7 +944,11 @@ def fit_body(
         energy=round(float(energy), 4),
         iterations=iters,
         ms=round(ms, 3),
-        energies={**{k: round(v, 3) for k, v in energies_coarse.items()}, "final": best_cost},
+        energies={
+            **{k: round(v, 3) for k, v in energies_coarse.items()},
+            "final": best_cost,
+            **({"keypoints": round(kp_final, 3)} if kp is not None else {}),
+        },
         theta=theta,
         model=model,
         lengths=model.lengths_at(theta),
