@@ -73,6 +73,11 @@ class SegmentationParams(_Open):
 
     threshold: float = Field(0.5, gt=0, lt=1, description="mask probability threshold")
     raw: bool = Field(False, description="no clean-up (largest blobs, holes): threshold only")
+    keypoints: bool = Field(
+        True,
+        description="the segmentation's 2-D landmarks join the body fit as params.keypoints "
+        "(unless the job gives its own)",
+    )
 
 
 class Params(_Open):

@@ -231,7 +231,12 @@ def run_job(payload: dict[str, Any], progress: Progress | None = None) -> dict[s
         if images:  # camera images (params.segmentation): the person segmented per view
             from hullskel.worker.takes.image_input import segment_images
 
-            sils = segment_images(rig, images, (payload.get("params") or {}).get("segmentation"))
+            found: dict = {}
+            sils = segment_images(
+                rig, images, (payload.get("params") or {}).get("segmentation"), found
+            )
+            if found and p.keypoints is None:  # the landmarks help the fit (keypoints.py)
+                p.keypoints = found
         else:
             sils = decode_silhouettes(rig, payload.get("silhouettes") or {})
         step = "segment" if images else "decode"

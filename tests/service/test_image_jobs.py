@@ -95,7 +95,9 @@ def test_segmentation_params_are_checked():
     parse = image_input.parse_segmentation
     assert parse(None) is None and parse(False) is None and parse(True) == {}
     assert parse({"threshold": 0.4, "raw": True}) == {"threshold": 0.4, "raw": True}
-    for bad in ({"threshold": 1.5}, {"threshold": float("nan")}, {"threshold": True}, {"x": 1}):
+    assert parse({"keypoints": False}) == {"keypoints": False}
+    bad_ones = ({"threshold": 1.5}, {"threshold": float("nan")}, {"threshold": True}, {"x": 1})
+    for bad in (*bad_ones, {"keypoints": 1}):
         with pytest.raises(image_input.InputError):
             parse(bad)
     with pytest.raises(image_input.InputError):
@@ -242,12 +244,13 @@ def _demo_frame_jpegs(rig: dict, t: int = 0) -> dict[str, bytes]:
 @needs_models
 def test_one_pose2sim_frame_as_images_through_the_api(client):
     """The worker's segmentation (a fresh PoseSegmenter per view) is the same as segmenting the
-    same JPEGs here and sending the masks: the same joints.  Against the job on the shared
+    same JPEGs here and sending the masks and the landmarks (as ``params.keypoints``): the
+    same joints; with ``segmentation.keypoints`` false, the masks alone.  Against the job on the shared
     masks (made by mediapipe over the whole video, tracking) only a gross-failure bound: a
     single frame's joints move by tens of mm with masks at IoU 0.95-0.99 (frame 0: median
     49 mm from the raw frames, 101 mm from these JPEGs, measured when this test was written)."""
     from hullskel.worker.takes.segmentation import PoseSegmenter
-    from hullskel.worker.takes.video import mask_png
+    from hullskel.worker.takes.video import frame_keypoints, mask_png
 
     rig = json.loads((DEMO / "silhouettes_mediapipe" / "rig.json").read_text())
     images = _demo_frame_jpegs(rig)
@@ -259,21 +262,28 @@ def test_one_pose2sim_frame_as_images_through_the_api(client):
     assert "segment" in got["timings_ms"] and "decode" not in got["timings_ms"]
     assert sorted(got["joints"]) == sorted(got["joint_names"]) and len(got["joints"]) == 15
 
-    def joints_of(pngs: dict[str, bytes]) -> dict:
+    def joints_of(pngs: dict[str, bytes], params: dict | None = None) -> dict:
         files = [("silhouette", (f"{n}.png", b, "image/png")) for n, b in pngs.items()]
-        r = post(client, rig=rig, files=files, params={})
+        r = post(client, rig=rig, files=files, params=params or {})
         assert r.status_code == 202, r.text
         ref = done(client, r.json()["id"])
         assert ref["status"] == "succeeded", ref["error"]
         return ref["result"]["joints"]
 
-    here = {
-        n: mask_png(PoseSegmenter()(cv2.imdecode(np.frombuffer(b, np.uint8), 1), bgr=True).mask)
+    segs = {
+        n: PoseSegmenter()(cv2.imdecode(np.frombuffer(b, np.uint8), 1), bgr=True)
         for n, b in images.items()
     }
-    same = joints_of(here)
+    here = {n: mask_png(seg.mask) for n, seg in segs.items()}
+    same = joints_of(here, {"keypoints": frame_keypoints(segs)})
     for k, v in same.items():
         assert np.allclose(got["joints"][k], v, atol=1e-6), (k, got["joints"][k], v)
+    r = post(client, images, rig=rig, params={"segmentation": {"keypoints": False}})
+    alone = done(client, r.json()["id"])["result"]["joints"]
+    masks_alone = joints_of(here)
+    for k, v in masks_alone.items():
+        assert np.allclose(alone[k], v, atol=1e-6), (k, alone[k], v)
+    assert any(not np.allclose(same[k], masks_alone[k], atol=1e-3) for k in same)
     masks = DEMO / "silhouettes_mediapipe" / "f000"
     shared = joints_of(
         {c["name"]: (masks / f"{c['name']}.png").read_bytes() for c in rig["cameras"]}

@@ -23,7 +23,7 @@ import numpy as np
 from hullskel.worker.io.models import EXTRA_HINT, VideoExtraMissing, find_models
 from hullskel.worker.params import InputError, PipelineError
 
-SEGMENTATION_KEYS = ("threshold", "raw")
+SEGMENTATION_KEYS = ("threshold", "raw", "keypoints")
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # SOF markers libjpeg (OpenCV) decodes: baseline, extended sequential, progressive (Huffman)
 _SOF_DECODED = {0xC0: "baseline", 0xC1: "extended", 0xC2: "progressive"}
@@ -43,7 +43,7 @@ def parse_segmentation(value: Any, loc: list | None = None) -> dict | None:
     if value is True:
         return {}
     if not isinstance(value, dict):
-        raise InputError(loc, "must be true, false or an object (threshold, raw)")
+        raise InputError(loc, "must be true, false or an object (threshold, raw, keypoints)")
     unknown = sorted(set(value) - set(SEGMENTATION_KEYS))
     if unknown:
         raise InputError(
@@ -63,6 +63,10 @@ def parse_segmentation(value: Any, loc: list | None = None) -> dict | None:
         if not isinstance(value["raw"], bool):
             raise InputError([*loc, "raw"], "must be true or false")
         out["raw"] = value["raw"]
+    if value.get("keypoints") is not None:
+        if not isinstance(value["keypoints"], bool):
+            raise InputError([*loc, "keypoints"], "must be true or false")
+        out["keypoints"] = value["keypoints"]
     return out
 
 
@@ -151,10 +155,17 @@ _verified: set[str] = set()  # model folders whose hashes this process has check
 
 
 def segment_images(
-    rig, images: Mapping[str, bytes], segmentation: Any = True
+    rig,
+    images: Mapping[str, bytes],
+    segmentation: Any = True,
+    keypoints_out: dict | None = None,
 ) -> dict[str, np.ndarray]:
     """{camera: bool mask} of the person in each camera's image: each decoded (after its
-    header's size is checked against the camera) and segmented by a fresh PoseSegmenter."""
+    header's size is checked against the camera) and segmented by a fresh PoseSegmenter.
+
+    With ``keypoints_out`` (and the option ``keypoints`` not false) it receives each
+    camera's BlazePose landmarks mapped to our joints (``params.keypoints``' format, as a
+    video take's frames carry them: ``video.frame_keypoints``), for the body fit."""
     import cv2
     from hullskel.worker.takes.segmentation import PoseSegmenter
 
@@ -186,7 +197,14 @@ def segment_images(
         except VideoExtraMissing as exc:
             raise PipelineError("segmentation", str(exc)) from None
         _verified.add(models)
-        out[cam.name] = mask = seg(frame, bgr=True).mask
+        found = seg(frame, bgr=True)
+        out[cam.name] = mask = found.mask
         if not mask.any():
             raise PipelineError("segmentation", f"nobody found in camera {cam.name}'s image")
+        if keypoints_out is not None and opts.get("keypoints", True):
+            from hullskel.worker.rigid.fit.keypoints import from_blazepose
+
+            joints = from_blazepose(found.landmarks)
+            if joints:
+                keypoints_out[cam.name] = joints
     return out
