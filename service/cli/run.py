@@ -16,6 +16,8 @@ from hullskel.service.cli.common import (
 
 # --------------------------------------------------------------------------- run
 
+KEYPOINTS_FILE = "keypoints.json"  # hullskel.worker.takes.video.KEYPOINTS_FILE (no cv2 here)
+
 
 def cmd_run(args: argparse.Namespace) -> int:
     """One frame in this process: decode, hullskel.worker.pipeline.run_job, write the Result JSON."""
@@ -26,6 +28,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     params = load_json_file(args.params, "params") or {}
     if not isinstance(rig, dict) or not isinstance(params, dict):
         return die("the rig and params files must hold JSON objects")
+    # a folder that `hullskel segment` wrote holds the frame's 2-D keypoints too
+    kp = Path(args.silhouettes) / KEYPOINTS_FILE
+    if "keypoints" not in params and kp.is_file():
+        params = {**params, "keypoints": load_json_file(str(kp), "keypoints")}
     payload: dict[str, Any] = {
         "kind": params.get("kind", "full"),
         "rig": rig,
@@ -77,7 +83,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 def add_parser(sub: Any) -> None:
     r = sub.add_parser("run", help="one frame in this process")
     r.add_argument("--rig", required=True, help="rig JSON (API.md)")
-    r.add_argument("--silhouettes", required=True, help="folder of <camera name>.png")
+    r.add_argument(
+        "--silhouettes",
+        required=True,
+        help="folder of <camera name>.png (and keypoints.json, used as params.keypoints)",
+    )
     r.add_argument("--params", help="params JSON")
     r.add_argument("--out", required=True, help="where to write the Result JSON")
     r.add_argument("--volume", help="also write the carved volume (.npz)")

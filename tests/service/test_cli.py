@@ -111,6 +111,19 @@ def test_run_rejects_bad_input(box_capture, tmp_path, capsys):
     assert not (tmp_path / "r.json").exists()
 
 
+def test_run_reads_the_folders_keypoints(box_capture, tmp_path, capsys):
+    # `hullskel segment` writes fNNN/keypoints.json beside the masks: run takes it as
+    # params.keypoints (here a malformed one, so the job says where it read it)
+    folder = tmp_path / "frame"
+    folder.mkdir()
+    for png in box_capture.glob("*.png"):
+        (folder / png.name).write_bytes(png.read_bytes())
+    (folder / "keypoints.json").write_text(json.dumps({"cam1": {"head": [1, 2]}}))
+    args = ["run", "--rig", str(box_capture / "rig.json"), "--silhouettes", str(folder)]
+    code = main([*args, "--out", str(tmp_path / "r.json")])
+    assert code == 2 and "params.keypoints" in capsys.readouterr().err
+
+
 @pytest.mark.skipif(not pipeline_available(), reason="numerical pipeline not complete yet")
 def test_run_carves_the_box_capture(box_capture, tmp_path):
     params = tmp_path / "p.json"
