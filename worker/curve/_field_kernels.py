@@ -401,15 +401,20 @@ def _alias_run(pz, py, px, cz, cy, cx, j0, j1, skip, half, length, force_order):
     and at ``|d| = L / 2`` the offset ``L / 2`` with the component odd along that axis
     zeroed: the symmetric table).  Pairs with ``|d_z| >= skip[0]`` or ``|d_y| >= skip[1]``
     are left out (an earlier axis counted them).  float32 and branch-free, so the loop of
-    ``n = 3`` vectorises: offsets are small integers, exact in float32.
+    ``n = 3`` vectorises: offsets are small integers, exact in float32.  The loop runs
+    over slices of the charge columns: indexed from ``j0`` directly, LLVM did not see the
+    unit stride and gathered every load (half the speed, the same sums).
     Returns ``(fz, fy, fx)``."""
     zero = np.float32(0.0)
     hz, hy, hx = half[0], half[1], half[2]
     sz = zero
     sy = zero
     sx = zero
+    cz = cz[j0:j1]
+    cy = cy[j0:j1]
+    cx = cx[j0:j1]
     if force_order == 3:
-        for j in range(j0, j1):
+        for j in range(cz.shape[0]):
             dz, dy, dx, wz, wy, wx, keep = _alias_offsets(
                 pz, py, px, cz, cy, cx, j, skip, half, length
             )
@@ -423,7 +428,7 @@ def _alias_run(pz, py, px, cz, cy, cx, j0, j1, skip, half, length, force_order):
             sx += dx * w - np.float32(abs(dx) != hx) * wx * t
     else:
         e = np.float32(-0.5 * (force_order + 1))
-        for j in range(j0, j1):
+        for j in range(cz.shape[0]):
             dz, dy, dx, wz, wy, wx, keep = _alias_offsets(
                 pz, py, px, cz, cy, cx, j, skip, half, length
             )

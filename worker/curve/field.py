@@ -101,7 +101,7 @@ def _load_ducc():
 #: The library of the FFT form's transforms: ``ducc0.fft`` (pocketfft's successor: the same
 #: algorithms, but it transforms a strided view in place, and its passes across the
 #: y-major spectrum's first axis are 25-35 % faster), or None for ``scipy.fft`` (the
-#: fallback; the kernel spectra always use scipy's DCT/DST).  :func:`set_fft_backend`.
+#: fallback); the kernel spectra's DCT/DST follow it.  :func:`set_fft_backend`.
 _ducc = _load_ducc()
 
 
@@ -347,6 +347,9 @@ def _octant_spectra(padded: tuple[int, int, int], force_order: int, dtype: str) 
     ``-i`` times a real array, odd/even the same way, that a DST-I along axis ``c`` and
     DCT-Is along the others give from the octant ``0 <= d <= L / 2`` (float64; exact up to
     rounding against the full ``rfftn``, which tests/worker/curve/test_field.py checks).
+    The transforms are ducc0's when it is the backend, else scipy's: a cache miss then
+    takes 0.45-0.7x the time (17 shapes of the 128 stream), float64 within 4e-16 of
+    scipy's and the float32 tables the same bits (all 9.1 M entries of those shapes).
 
     Returns ``(3, Lz / 2 + 1, Ly / 2 + 1, Lx / 2 + 1)`` of ``dtype``, components
     ``(x, y, z)``, frequencies ``0 .. L / 2`` per axis.
@@ -361,15 +364,22 @@ def _octant_spectra(padded: tuple[int, int, int], force_order: int, dtype: str) 
     w = 1.0 / (r2 * r2) if force_order == 3 else r2 ** (-0.5 * (force_order + 1))
     w[0, 0, 0] = 0.0  # the charge's own voxel
     out = np.empty((3, half[0] + 1, half[1] + 1, half[2] + 1), dtype=dtype)
+    ducc = _ducc
     for c, (d, odd) in enumerate(((dx, 2), (dy, 1), (dz, 0))):
         t = d * w
         for axis in (2, 1, 0):
             if axis == odd:  # frequencies 1 .. L/2 - 1; 0 and L/2 are 0
                 inner = [slice(None)] * 3
                 inner[axis] = slice(1, half[axis])
-                s = sfft.dst(t[tuple(inner)], type=1, axis=axis, workers=workers)
-                t = np.zeros_like(t)
-                t[tuple(inner)] = s
+                inner = tuple(inner)
+                z = np.zeros_like(t)
+                if ducc is not None:
+                    ducc.dst(t[inner], type=1, axes=(axis,), out=z[inner], nthreads=workers)
+                else:
+                    z[inner] = sfft.dst(t[inner], type=1, axis=axis, workers=workers)
+                t = z
+            elif ducc is not None:
+                t = ducc.dct(t, type=1, axes=(axis,), out=t, nthreads=workers)
             else:
                 t = sfft.dct(t, type=1, axis=axis, overwrite_x=True, workers=workers)
         out[c] = t

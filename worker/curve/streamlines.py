@@ -158,9 +158,11 @@ class CurveSkeleton:
 
     def to_graph(self) -> dict[str, list]:
         """JSON-able graph: ``{"nodes": [[x, y, z], ...], "edges": [[a, b], ...]}`` (world)."""
+        # ndarray.tolist: the same Python floats and ints as a float() / int() per value,
+        # without the per-value calls (a few hundred points a frame)
         return {
-            "nodes": [[float(v) for v in p] for p in self.nodes],
-            "edges": [[int(a), int(b)] for a, b in self.edges],
+            "nodes": np.asarray(self.nodes, dtype=np.float64).reshape(-1, 3).tolist(),
+            "edges": np.asarray(self.edges, dtype=np.int64).reshape(-1, 2).tolist(),
         }
 
     def to_result(self) -> list[list[list[float]]]:
@@ -169,8 +171,10 @@ class CurveSkeleton:
         An edgeless skeleton (a blob) is one single-point polyline per node.
         """
         if not self.polylines:
-            return [[[float(v) for v in p]] for p in self.nodes]
-        return [[[float(v) for v in p] for p in line] for line in self.polylines]
+            return [[p] for p in np.asarray(self.nodes, dtype=np.float64).reshape(-1, 3).tolist()]
+        return [
+            np.asarray(line, dtype=np.float64).reshape(-1, 3).tolist() for line in self.polylines
+        ]
 
 
 @dataclass

@@ -143,8 +143,9 @@ def test_fft_lengths_come_from_a_fixed_ladder():
     assert len(seen) < 12
 
 
-def test_octant_spectra_match_the_full_transform():
-    """The DST/DCT octant is exactly ``-i`` times the rfftn of the symmetric table."""
+def test_octant_spectra_match_the_full_transform(fft_backend):
+    """The DST/DCT octant is exactly ``-i`` times the rfftn of the symmetric table, with
+    either library's DCT-I/DST-I (the spectra follow the backend)."""
     import scipy.fft as sfft
 
     for padded in ((16, 12, 10), (24, 8, 20)):
@@ -170,6 +171,25 @@ def test_octant_spectra_match_the_full_transform():
                 sy = np.where((jy > padded[1] // 2) & (c == 1), -1.0, 1.0)
                 a = octant[c][fz][:, fy] * sz[:, None, None] * sy[None, :, None]
                 np.testing.assert_allclose(-full.imag, a, atol=1e-12 * np.abs(a).max())
+
+
+@pytest.mark.skipif("ducc0" not in BACKENDS, reason="ducc0 not installed")
+def test_octant_spectra_float32_same_bits_either_backend():
+    """The spectrum cache is not keyed by backend: ducc0's float32 tables must be
+    scipy's bits (float64 within a few ulps)."""
+    before = wf.set_fft_backend("scipy")
+    try:
+        for padded in ((48, 36, 40), (60, 24, 30), (240, 30, 64)):
+            want32 = wf._octant_spectra(padded, 3, "float32")
+            want64 = wf._octant_spectra(padded, 3, "float64")
+            wf.set_fft_backend("ducc0")
+            got32 = wf._octant_spectra(padded, 3, "float32")
+            got64 = wf._octant_spectra(padded, 3, "float64")
+            wf.set_fft_backend("scipy")
+            np.testing.assert_array_equal(got32, want32)
+            np.testing.assert_allclose(got64, want64, rtol=0, atol=1e-14 * np.abs(want64).max())
+    finally:
+        wf.set_fft_backend(before)
 
 
 def _naive_kernel_spectrum(octant_c: np.ndarray, padded, c: int) -> np.ndarray:
@@ -252,6 +272,34 @@ def test_alias_correction_matches_pair_by_pair():
             want[i] -= t.sum(0)
         got = alias_correction(pts, chs, h, L, 3)
         np.testing.assert_allclose(got, want, atol=1e-5 * np.abs(want).max())
+
+
+def test_alias_correction_matches_pair_by_pair_other_orders():
+    """The general-order branch of the kernel (``force_order != 3``), runs that start
+    mid-list included, against the pair-by-pair sum of ``d / |d|^(n + 1)``."""
+    from hullskel.worker.curve._field_kernels import alias_correction
+
+    occ = shapes()["blob"]
+    q = charge_layer(occ)
+    pts, chs = np.argwhere(occ) + 1, np.argwhere(q)
+    for order in (1, 2, 5):
+        for padded in ((16, 14, 12), (16, 24, 12)):
+            L = np.array(padded)
+            h = L // 2
+            want = np.zeros((len(pts), 3))
+            for i, p in enumerate(pts):
+                d = p - chs
+                far = (np.abs(d) >= h).any(axis=1)
+                d = d[far].astype(np.float64)
+                want[i] = (d * ((d * d).sum(1) ** (-0.5 * (order + 1)))[:, None]).sum(0)
+                w = np.where(d > h, d - L, np.where(d < -h, d + L, d))
+                r2 = (w * w).sum(1)
+                inv = np.divide(1.0, r2, out=np.zeros_like(r2), where=r2 > 0)
+                t = w * (inv ** (0.5 * (order + 1)))[:, None]
+                t[np.abs(d) == h] = 0.0  # the odd component's L / 2 entry
+                want[i] -= t.sum(0)
+            got = alias_correction(pts, chs, h, L, order)
+            np.testing.assert_allclose(got, want, atol=1e-5 * np.abs(want).max())
 
 
 def test_add_alias_correction_adds_the_rows_in_place():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 
 import numpy as np
 import pytest
@@ -118,6 +119,66 @@ def test_world_coordinates_and_result():
     assert len(graph["nodes"]) == len(s.nodes) and len(graph["edges"]) == len(s.edges)
     assert len(res) == len(s.edges) and all(len(pt) == 3 for line in res for pt in line)
     assert set(s.timings_s) == {"field", "critical", "streamlines"}
+
+
+def test_result_lists_are_the_per_value_conversions():
+    """to_result / to_graph (ndarray.tolist) give the very Python floats and ints a
+    float() / int() per value gives, the blob case (no edges) included."""
+    s = skel(t_shape(), np.array([100.0, -50.0, 20.0]), 12.5)
+    want = [[[float(v) for v in p] for p in line] for line in s.polylines]
+    got = s.to_result()
+    assert got == want and all(type(v) is float for line in got for p in line for v in p)
+    graph = s.to_graph()
+    assert graph["nodes"] == [[float(v) for v in p] for p in s.nodes]
+    assert graph["edges"] == [[int(a), int(b)] for a, b in s.edges]
+    assert all(type(v) is int for e in graph["edges"] for v in e)
+    assert json.dumps(got) == json.dumps(want)
+    blob = CurveSkeleton(
+        nodes=np.array([[1.0, 2.0, 3.0], [4.5, 5.5, 6.5]]),
+        edges=np.zeros((0, 2), np.int64),
+        polylines=[],
+        nodes_voxel=np.zeros((2, 3)),
+        polylines_voxel=[],
+        critical=s.critical,
+        origin=np.zeros(3),
+        voxel_size=1.0,
+    )
+    assert blob.to_result() == [[[1.0, 2.0, 3.0]], [[4.5, 5.5, 6.5]]]
+    assert blob.to_graph() == {"nodes": [[1.0, 2.0, 3.0], [4.5, 5.5, 6.5]], "edges": []}
+
+
+def _naive_nearest_distance(points: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """One pair at a time: ``sqrt`` of the least ``(dx^2 + dy^2) + dz^2``."""
+    out = []
+    for p in points.tolist():
+        best = math.inf
+        for o in others.tolist():
+            d = (p[0] - o[0]) ** 2 + (p[1] - o[1]) ** 2 + (p[2] - o[2]) ** 2
+            best = min(best, d)
+        out.append(math.sqrt(best))
+    return np.array(out)
+
+
+def test_nearest_distance_matches_pair_by_pair():
+    """The vectorised kernel (int64 minimum on the squared distances' bits) against the
+    scalar pair loop, to the bit: random, integer charges, points on a charge (0),
+    negative and large coordinates, one charge, none."""
+    from hullskel.worker.curve._trace_kernels import nearest_distance
+
+    rng = np.random.default_rng(7)
+    charges = rng.integers(-40, 40, (500, 3)).astype(np.float64)
+    cases = [
+        (rng.normal(0, 30, (40, 3)), charges),
+        (charges[:7] + 0.0, charges),  # on a charge: 0
+        (rng.uniform(-1e6, 1e6, (10, 3)), rng.uniform(-1e6, 1e6, (33, 3))),
+        (rng.normal(size=(5, 3)), charges[:1]),
+        (np.round(rng.normal(0, 9, (20, 3)) * 2) / 2, charges),  # ties: half-voxel points
+    ]
+    for pts, chs in cases:
+        got = nearest_distance(np.ascontiguousarray(pts), np.ascontiguousarray(chs))
+        np.testing.assert_array_equal(got, _naive_nearest_distance(pts, chs))
+    none = nearest_distance(np.zeros((3, 3)), np.zeros((0, 3)))
+    assert none.shape == (3,) and np.isinf(none).all()
 
 
 def test_degenerate_volumes():
