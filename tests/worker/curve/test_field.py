@@ -250,56 +250,40 @@ def test_forward_transform_is_the_zero_padded_rfftn(fft_backend):
         np.testing.assert_allclose(got, want, atol=1e-9 * np.abs(want).max())
 
 
+def _alias_pair_by_pair(pts, chs, h, L, order):
+    """The wrapped pairs' correction summed pair by pair: for each charge at least half a
+    period away along an axis, the true ``d / |d|^(n + 1)`` minus the wrapped one's."""
+    want = np.zeros((len(pts), 3))
+    for i, p in enumerate(pts):
+        d = p - chs
+        far = (np.abs(d) >= h).any(axis=1)
+        d = d[far].astype(np.float64)
+        want[i] = (d * ((d * d).sum(1) ** (-0.5 * (order + 1)))[:, None]).sum(0)
+        w = np.where(d > h, d - L, np.where(d < -h, d + L, d))
+        r2 = (w * w).sum(1)
+        inv = np.divide(1.0, r2, out=np.zeros_like(r2), where=r2 > 0)
+        t = w * (inv ** (0.5 * (order + 1)))[:, None]
+        t[np.abs(d) == h] = 0.0  # the odd component's L / 2 entry
+        want[i] -= t.sum(0)
+    return want
+
+
 def test_alias_correction_matches_pair_by_pair():
+    """Force order 3 (the default, its own branch of the kernel), and the general-order
+    branch (``force_order != 3``), runs that start mid-list included."""
     from hullskel.worker.curve._field_kernels import alias_correction
 
     occ = shapes()["blob"]
     q = charge_layer(occ)
     pts, chs = np.argwhere(occ) + 1, np.argwhere(q)
-    for padded in ((16, 14, 12), (28, 24, 20), (16, 24, 12)):
+    cases = [(3, p) for p in ((16, 14, 12), (28, 24, 20), (16, 24, 12))]
+    cases += [(n, p) for n in (1, 2, 5) for p in ((16, 14, 12), (16, 24, 12))]
+    for order, padded in cases:
         L = np.array(padded)
         h = L // 2
-        want = np.zeros((len(pts), 3))
-        for i, p in enumerate(pts):
-            d = p - chs
-            far = (np.abs(d) >= h).any(axis=1)
-            d = d[far].astype(np.float64)
-            want[i] = (d / ((d * d).sum(1) ** 2)[:, None]).sum(0)
-            w = np.where(d > h, d - L, np.where(d < -h, d + L, d))
-            r2 = (w * w).sum(1)
-            t = np.divide(w, (r2**2)[:, None], out=np.zeros_like(w), where=r2[:, None] > 0)
-            t[np.abs(d) == h] = 0.0  # the odd component's L / 2 entry
-            want[i] -= t.sum(0)
-        got = alias_correction(pts, chs, h, L, 3)
+        want = _alias_pair_by_pair(pts, chs, h, L, order)
+        got = alias_correction(pts, chs, h, L, order)
         np.testing.assert_allclose(got, want, atol=1e-5 * np.abs(want).max())
-
-
-def test_alias_correction_matches_pair_by_pair_other_orders():
-    """The general-order branch of the kernel (``force_order != 3``), runs that start
-    mid-list included, against the pair-by-pair sum of ``d / |d|^(n + 1)``."""
-    from hullskel.worker.curve._field_kernels import alias_correction
-
-    occ = shapes()["blob"]
-    q = charge_layer(occ)
-    pts, chs = np.argwhere(occ) + 1, np.argwhere(q)
-    for order in (1, 2, 5):
-        for padded in ((16, 14, 12), (16, 24, 12)):
-            L = np.array(padded)
-            h = L // 2
-            want = np.zeros((len(pts), 3))
-            for i, p in enumerate(pts):
-                d = p - chs
-                far = (np.abs(d) >= h).any(axis=1)
-                d = d[far].astype(np.float64)
-                want[i] = (d * ((d * d).sum(1) ** (-0.5 * (order + 1)))[:, None]).sum(0)
-                w = np.where(d > h, d - L, np.where(d < -h, d + L, d))
-                r2 = (w * w).sum(1)
-                inv = np.divide(1.0, r2, out=np.zeros_like(r2), where=r2 > 0)
-                t = w * (inv ** (0.5 * (order + 1)))[:, None]
-                t[np.abs(d) == h] = 0.0  # the odd component's L / 2 entry
-                want[i] -= t.sum(0)
-            got = alias_correction(pts, chs, h, L, order)
-            np.testing.assert_allclose(got, want, atol=1e-5 * np.abs(want).max())
 
 
 def test_add_alias_correction_adds_the_rows_in_place():
