@@ -55,8 +55,14 @@ bench: install
 	$(BIN)/python bench/carve.py
 	$(BIN)/python bench/skeleton.py
 	$(BIN)/python bench/accuracy.py
+	$(BIN)/python bench/accuracy.py --skeleton ours --fit
+	$(BIN)/python bench/take_accuracy.py
+	$(BIN)/python bench/real_capture.py
+	$(BIN)/python bench/keypoints_synthetic.py --split test
+	$(BIN)/python bench/fit.py --frames 24
 	$(BIN)/python bench/service.py
-	$(BIN)/python bench/throughput.py
+	$(BIN)/python bench/throughput.py --executors process
+	$(BIN)/python bench/startup.py --repeats 5
 
 clean:
 	rm -rf $(VENV) build *.egg-info
