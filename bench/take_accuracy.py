@@ -37,7 +37,7 @@ import numpy as np
 BENCH = Path(__file__).resolve().parent
 sys.path.insert(0, str(BENCH))
 
-from accuracy import MESH_SPLITS, SPLITS, left_right_ok, mpjpe  # noqa: E402
+from accuracy import MESH_SPLITS, SPLITS, hard_frames, left_right_ok, mpjpe  # noqa: E402
 from real_capture import as_take  # noqa: E402
 
 FAMILIES = ("generator", "makehuman")
@@ -173,7 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     from hullskel.worker.pipeline import run_frame
 
     span = tuple(float(x) for x in args.span.split(":"))
-    clips = args.clips.split(",") if args.clips else list(SPLITS[args.split]["hard"])
+    # the split's hard clips, each once (its hard group lists clips at several times)
+    default = list(dict.fromkeys(clip for clip, *_ in hard_frames(args.split)))
+    clips = args.clips.split(",") if args.clips else default
     fams = FAMILIES if args.family == "all" else (args.family,)
     params = {"resolution": args.resolution, **(json.loads(args.params) if args.params else {})}
     seed = SPLITS[args.split]["seeds"][0] + 3

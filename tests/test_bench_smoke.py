@@ -61,3 +61,9 @@ def test_take_accuracy_bench_runs(tmp_path):
     # a take of 2+ frames, scored single and as a take
     assert "| generator | crawl |" in out and "| all | all |" in out, out
     assert "failed" not in out.split("| all | all |")[1], out
+    # the default clips: each of the split's hard clips once (its list has clip/time/yaw rows)
+    out = _run(
+        "take_accuracy.py",
+        "--split", "dev", "--family", "generator", "--span", "0.5:0.5", "--resolution", "48",
+    )  # fmt: skip
+    assert out.count("| generator | crawl |") == 1 and "| generator | roll |" in out, out
