@@ -17,7 +17,13 @@ from hullskel.worker.io.rig_cache import parse_rig_cached
 from hullskel.worker.io.silhouettes import decode_silhouettes
 from hullskel.worker.io.volume import volume_from_npz, volume_to_npz
 from hullskel.worker.joint_set import BONES, JOINT_NAMES
-from hullskel.worker.params import InputError, Params, PipelineError, parse_params
+from hullskel.worker.params import (
+    InputError,
+    Params,
+    PipelineError,
+    keypoint_camera_errors,
+    parse_params,
+)
 from hullskel.worker.stages import STAGE_WEIGHT
 
 Progress = Callable[[str, float], None]
@@ -214,6 +220,8 @@ def run_job(payload: dict[str, Any], progress: Progress | None = None) -> dict[s
     except RigError as exc:
         raise InputError(["rig", *exc.errors[0]["loc"]], exc.errors[0]["msg"]) from None
     p = parse_params(payload.get("params"))
+    for err in keypoint_camera_errors(p.keypoints, rig.names):  # as the service checks it
+        raise InputError(err["loc"], err["msg"])
     if p.kind == "skeleton":
         if payload.get("volume") is None:
             raise InputError(["volume"], "a skeleton job needs a volume (.npz) or a carve job id")

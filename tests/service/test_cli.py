@@ -122,6 +122,10 @@ def test_run_reads_the_folders_keypoints(box_capture, tmp_path, capsys):
     args = ["run", "--rig", str(box_capture / "rig.json"), "--silhouettes", str(folder)]
     code = main([*args, "--out", str(tmp_path / "r.json")])
     assert code == 2 and "params.keypoints" in capsys.readouterr().err
+    # a camera the rig lacks is refused here as the service refuses it
+    (folder / "keypoints.json").write_text(json.dumps({"nocam": {"head": [1, 2, 0.5]}}))
+    code = main([*args, "--out", str(tmp_path / "r.json")])
+    assert code == 2 and "no camera named 'nocam'" in capsys.readouterr().err
 
 
 @pytest.mark.skipif(not pipeline_available(), reason="numerical pipeline not complete yet")
