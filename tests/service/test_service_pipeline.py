@@ -59,6 +59,7 @@ def test_full_job_on_the_sample_capture(real_server, tmp_path):
     assert len(result.joints) == 15 and len(result.bones) == 14
     truth = json.loads((SAMPLE / "truth.json").read_text())["joints"]
     errs = [np.linalg.norm(np.subtract(result.joints[n], truth[n])) for n in truth]
-    # 8.6 mm mean, 18.7 mm worst joint on 2026-12-17 with the body fit; the rigid stage alone
+    # 9.9 mm mean, 32.5 mm worst joint (the torso) on 2026-12-18 with the body fit (8.6 / 18.7
+    # on 2026-12-17, before the measured lengths); the rigid stage alone
     # gives 21.2 / 41.1 mm, so this fails if the fit stops working: a margin, not a tuned bound.
     assert len(errs) == 15 and np.mean(errs) < 15.0 and max(errs) < 40.0, errs
