@@ -347,7 +347,13 @@ class JobManager:
                     },
                 }
             if outcome.get("ok"):
-                self._just_done[job_id] = outcome.get("result_json") or outcome.get("result")
+                # the JSON text as it is, or of a result dict only its joints: such a dict
+                # also carries the volume and preview blobs, not to be held 64 times over
+                done = outcome.get("result_json")
+                if done is None and isinstance(outcome.get("result"), dict):
+                    done = {"joints": outcome["result"].get("joints")}
+                if done is not None:
+                    self._just_done[job_id] = done
                 while len(self._just_done) > JUST_DONE_KEPT:
                     self._just_done.pop(next(iter(self._just_done)))
             self._cond.notify_all()

@@ -132,6 +132,10 @@ def test_a_frame_gets_its_start_when_it_is_dispatched(stores):
     slot2 = takes.frame_at(take["id"], 2)["job_id"]
     got = T.dispatch_params(takes, store, third, {}, {slot2: answer}.get)
     assert got["fit_start"]["left_ankle"] == walking_joints(0.1)["left_ankle"]
+    # ... or only the joints of a result dict (an executor that returns dicts, not JSON)
+    joints_only = {slot2: {"joints": walking_joints(0.2)}}.get
+    got = T.dispatch_params(takes, store, third, {}, joints_only)
+    assert got["fit_start"]["left_ankle"] == walking_joints(0.2)["left_ankle"]
 
 
 def test_a_replay_gets_the_first_attempts_params(stores):
