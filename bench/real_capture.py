@@ -43,6 +43,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from hullskel.service.cli.common import KEYPOINTS_FILE  # the folders hullskel segment writes
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "pose2sim_demo_singleperson" / "silhouettes_mediapipe"
@@ -139,7 +140,7 @@ def our_segmentation(
                 d.mkdir(parents=True, exist_ok=True)
                 for cam, m in fr.masks.items():
                     (d / f"{cam}.png").write_bytes(V.mask_png(m, 8))
-                (d / V.KEYPOINTS_FILE).write_text(json.dumps(V.frame_keypoints(fr.segmentations)))
+                (d / KEYPOINTS_FILE).write_text(json.dumps(V.frame_keypoints(fr.segmentations)))
                 n += 1
         finally:
             for src in sources.values():
@@ -151,7 +152,7 @@ def our_segmentation(
     for k in range(n_frames):
         d = cache / f"f{k:03d}"
         pngs = {n: (d / f"{n}.png").read_bytes() for n in names}
-        out[d.name] = (pngs, json.loads((d / "keypoints.json").read_text()))
+        out[d.name] = (pngs, json.loads((d / KEYPOINTS_FILE).read_text()))
     return out
 
 

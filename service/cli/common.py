@@ -11,6 +11,9 @@ from pathlib import Path
 from typing import Any
 
 EXPORT_FORMATS = ("bvh", "trc", "csv", "json")
+#: A frame folder's 2-D keypoints (``params.keypoints``' format), beside its masks: written
+#: by ``hullskel segment``, sent by ``hullskel run`` and ``hullskel take``.
+KEYPOINTS_FILE = "keypoints.json"
 
 
 def load_json_file(path: str | None, what: str) -> Any:

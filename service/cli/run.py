@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from hullskel.service.cli.common import (
+    KEYPOINTS_FILE,
     die,
     load_json_file,
     silhouette_pngs,
@@ -15,8 +16,6 @@ from hullskel.service.cli.common import (
 )
 
 # --------------------------------------------------------------------------- run
-
-KEYPOINTS_FILE = "keypoints.json"  # hullskel.worker.takes.video.KEYPOINTS_FILE (no cv2 here)
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hullskel.service.cli.common import die
+from hullskel.service.cli.common import KEYPOINTS_FILE, die
 
 
 def _load_rig(path: str) -> dict:
@@ -104,7 +104,7 @@ def cmd_segment(args: argparse.Namespace) -> int:
                         cv2.imwrite(str(od / f"{d.name}.jpg"), pic, [cv2.IMWRITE_JPEG_QUALITY, 85])
                 kps = V.frame_keypoints(fr.segmentations)  # for the fit (params.keypoints)
                 if kps:
-                    (d / V.KEYPOINTS_FILE).write_text(json.dumps(kps))
+                    (d / KEYPOINTS_FILE).write_text(json.dumps(kps))
                 lost = [c for c, s in fr.segmentations.items() if s.landmarks is None]
                 written += 1
                 if total is None or written > total:

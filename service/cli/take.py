@@ -17,6 +17,7 @@ from typing import Any
 
 from hullskel.service.cli.common import (
     EXPORT_FORMATS,
+    KEYPOINTS_FILE,
     die,
     write_text,
 )
@@ -99,7 +100,7 @@ def _take(args: argparse.Namespace, frames: list[Path]) -> int:
                 for i, folder in enumerate(frames):
                     pngs = {p.stem: p.read_bytes() for p in sorted(folder.glob("*.png"))}
                     # the segmentation's 2-D keypoints, when `hullskel segment` wrote them
-                    kp = folder / "keypoints.json"
+                    kp = folder / KEYPOINTS_FILE
                     fp = {"keypoints": json.loads(kp.read_text())} if kp.is_file() else None
                     # a full queue (429) is waited out as the server says, by the SDK
                     hs.add_frame(

@@ -329,10 +329,6 @@ def segment_sources(
         i += 1
 
 
-#: A frame folder's 2-D keypoints (``params.keypoints``, JSON), beside its masks.
-KEYPOINTS_FILE = "keypoints.json"
-
-
 def frame_keypoints(segmentations: Mapping[str, Segmentation]) -> dict[str, dict[str, list]]:
     """``params.keypoints`` of one take frame: each camera's BlazePose landmarks mapped to our
     joints (``hullskel.worker.rigid.fit.keypoints.from_blazepose``), for the body fit's
