@@ -55,6 +55,8 @@ from hullskel.worker.rigid.fit.model import (
     SCALED,
     BodyModel,
 )
+from hullskel.worker.rigid.priors import LENGTH_RATIOS
+from hullskel.worker.rigid.skeleton import HEAD_BELOW_SKELETON_END
 from numba import njit
 
 #: Huber threshold, full-resolution px.
@@ -581,14 +583,12 @@ RELABEL_KEEP = 3
 #: A relabelling whose chain ends lie farther than their limbs reach, by more than this
 #: many leg lengths (hip to ankle) in all, is not tried.
 RELABEL_SLACK = 0.5
-#: The head's centre lies this many statures short of its chain's end (as the rigid stage's
-#: ``HEAD_BELOW_SKELETON_END``).
-HEAD_PAST_CHAIN_END = 0.03
 #: An arm's and a leg's chain reach this many times shoulder-to-wrist and hip-to-ankle
 #: (ANTHROPOMETRY.md: a hand is 0.108 H, 0.33 of the arm's 0.33 H; a foot's toes lie
 #: 0.12 H beyond the ankle, 0.25 of the leg's 0.49 H).
 CHAIN_REACH = (1.33, 1.25)
 _CHAINS = ("spine", "left_arm", "right_arm", "left_leg", "right_leg")
+_LEG_SHARE = LENGTH_RATIOS["hip_knee"] + LENGTH_RATIOS["knee_ankle"]  # of the stature
 
 
 def _reflect(p: np.ndarray, centre: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -717,8 +717,8 @@ def _start_from_ends(
     if flip:
         H.update({n: _reflect(J[n], centre, a) for n in trunk})
     # the head's chain ends inside the head a little past its centre (the rigid stage's
-    # HEAD_BELOW_SKELETON_END, 0.03 statures; a leg is 0.491 statures)
-    past = HEAD_PAST_CHAIN_END * (L["hip_knee"] + L["knee_ankle"]) / 0.491
+    # HEAD_BELOW_SKELETON_END statures; the stature from the legs by the sheet's share)
+    past = HEAD_BELOW_SKELETON_END * (L["hip_knee"] + L["knee_ankle"]) / _LEG_SHARE
     slide = float((ends[head] - H["neck"]) @ axis) - L["neck_head"] - past
     for n in trunk:
         H[n] = H[n] + slide * axis
