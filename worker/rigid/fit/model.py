@@ -20,8 +20,8 @@ carries the batch axis, so that a finite-difference Jacobian costs one vectorise
 Shape: limbs, neck, clavicles, hands and feet are round cones (capsules with two radii),
 the trunk is three pairs of capsules standing in for the pelvis, abdomen and chest
 ellipsoids, the head a short capsule. Radii are stature fractions (the synthetic
-generator's anthropometry, ``hullskel.worker.synthetic.body``) scaled per limb from the
-silhouettes' widths along the start pose
+generator's anthropometry, ``hullskel.worker.synthetic.body``) scaled per limb bone and
+for the head from the silhouettes' widths along the start pose
 (``hullskel.worker.rigid.fit.solve.estimate_radius_scale``).
 """
 

@@ -376,10 +376,15 @@ def levenberg_marquardt(
 # --------------------------------------------------------------------------- shape
 
 
-def estimate_radius_scale(model: BodyModel, views: list[View]) -> np.ndarray:
+def estimate_radius_scale(
+    model: BodyModel, views: list[View], head: np.ndarray | None = None
+) -> np.ndarray:
     """(K,) radius factors: each limb bone's half-width in the silhouettes along its start
     axis (the lower quartile over the views, so that views where it merges with the trunk
-    do not count) over the model's radius; left and right averaged, within 0.7..1.4."""
+    do not count) over the model's radius; left and right averaged, within 0.7..1.4.
+    With ``head`` (the rigid stage's head centre, world units) the head capsule's too
+    (:data:`HEAD_DT_SHARE`): a head far from the sheet's size (CesiumMan's is twice as
+    wide) is otherwise covered by lifting the chest into it."""
     scale = np.ones(len(CAPSULES))
     if not views:
         return scale
@@ -402,7 +407,24 @@ def estimate_radius_scale(model: BodyModel, views: list[View]) -> np.ndarray:
     for name in SCALED:
         other = name.replace("left", "right") if "left" in name else name.replace("right", "left")
         scale[CAPSULE_INDEX[name]] = float(np.clip(0.5 * (ratios[name] + ratios[other]), 0.7, 1.4))
+    if head is not None and HEAD_SCALE_CLIP[1] > HEAD_SCALE_CLIP[0]:
+        ih = CAPSULE_INDEX["head"]
+        r = []
+        for v in views:
+            uv, z = project(v, np.asarray(head, dtype=np.float64)[None])
+            r.append(float(bilinear(v.dt_in, uv)[0]) / (v.f * v.scale) * float(z[0]))
+        q = float(np.percentile(r, 25)) / (HEAD_DT_SHARE * model.radii[ih, 0])
+        scale[ih] = float(np.clip(q, *HEAD_SCALE_CLIP))
     return scale
+
+
+#: The head capsule's radius from the silhouettes: the distance to the background at the
+#: rigid stage's head centre (lower quartile over the views: the head's smallest
+#: half-width, front to back) over this share of the model's radius, which the sheet's
+#: head shows there (dev generator bodies: 0.74-0.88) ...
+HEAD_DT_SHARE = 0.82
+#: ... within these factors (CesiumMan-like heads are twice the sheet's across).
+HEAD_SCALE_CLIP = (0.85, 1.8)
 
 
 # --------------------------------------------------------------------------- hypotheses
@@ -832,7 +854,7 @@ def fit_body(
     if not coarse:
         raise ValueError("no silhouette to fit")
     base = BodyModel(start, L, height, up)
-    rscale = estimate_radius_scale(base, fine)
+    rscale = estimate_radius_scale(base, fine, start["head"])
     hyps = hypotheses(start, segments, L, up, ARMS_UP_SCALES if scale_free else (1.0,))
     # the hypotheses on the rigid stage's own chains start from its measurement of them;
     # a relabelling (another head, arms up) has none, the prior stands
