@@ -93,15 +93,18 @@ class Subject:
     def stylised(cls, rng: np.random.Generator | int | None = None) -> Subject:
         """A figure far from the sheet's proportions (dev bodies: the stand-in for stylised
         meshes, never a test body): legs 0.70-0.80 of the sheet's for the stature, each arm
-        bone 0.80-1.20, a head 1.3-1.6x as big (``head_size`` scales the head ellipsoid;
-        the neck-to-head-centre length and the head's top grow with it), the trunk taking
-        the rest of the stature; stature 1.45-1.90 m, build 0.9-1.2. Rescaled so that the
-        standing stature is exactly ``height``, as :meth:`random` is."""
+        bone 0.80-1.20, a head 1.3-1.6x as tall (``head_size`` scales the head ellipsoid's
+        height; the neck-to-head-centre length and the head's top grow with it) and
+        1.0-1.4x that as wide and deep (``head_width``, the factor of its other two axes:
+        up to 2.2x the sheet's, a cartoon's head), the trunk taking the rest of the
+        stature; stature 1.45-1.90 m, build 0.9-1.2. Rescaled so that the standing stature
+        is exactly ``height``, as :meth:`random` is."""
         rng = _rng(rng)
         height = float(rng.uniform(1450.0, 1900.0))
         build = float(rng.uniform(0.9, 1.2))
         legs = float(rng.uniform(0.70, 0.80))
         head = float(rng.uniform(1.3, 1.6))
+        head_width = head * float(rng.uniform(1.0, 1.4))
         d = DEFAULT_PROPORTIONS
         props = dict(d)
         props["thigh"] = d["thigh"] * legs * float(rng.uniform(0.97, 1.03))
@@ -111,6 +114,7 @@ class Subject:
         props["head"] = d["head"] * head
         props["head_semi"] = d["head_semi"] * head
         props["head_size"] = head
+        props["head_width"] = head_width
         rest = ("ankle_height", "shank", "thigh", "head", "head_semi")
         props["neck"] = 1.0 - sum(props[k] for k in rest)  # the trunk takes the rest
         props["chest_base"] = min(props["chest_base"], 0.8 * props["neck"])
@@ -444,11 +448,12 @@ def body_from_joints(
         neck_r * 0.95,
     )
     hs = subject.proportions.get("head_size", 1.0)  # 1 but for Subject.stylised's heads
+    hw = subject.proportions.get("head_width", hs)  # ... and their width and depth
     ell(
         "head",
-        J["head"] + 0.006 * H * hs * head[1],
+        J["head"] + 0.006 * H * hw * head[1],
         head,
-        (0.045 * H * hs, 0.055 * H * hs, 0.064 * H * hs),
+        (0.045 * H * hw, 0.055 * H * hw, 0.064 * H * hs),
     )
     for side, sign in (("left", 1.0), ("right", -1.0)):
         sh, el, wr = J[f"{side}_shoulder"], J[f"{side}_elbow"], J[f"{side}_wrist"]

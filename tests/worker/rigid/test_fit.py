@@ -554,14 +554,14 @@ def test_the_compiled_costs_and_damped_steps_match_their_numpy_twins():
     np.testing.assert_allclose(_damped_steps(A2, g, (1e-3,))[0], want2, rtol=1e-8)
 
 
-@pytest.mark.parametrize("head_scale", [1.0, 1.4])
+@pytest.mark.parametrize("head_scale", [1.0, 1.4, 2.1])
 def test_the_head_capsule_is_sized_from_the_silhouettes(walk, head_scale):
-    """The fit's own body rendered with its head capsule 1.0x and 1.4x as wide: the radius
-    estimate reads the head's half-width at the start head off the silhouettes (the
-    distance to the background there is the capsule's radius), so the factor it gives is
-    the rendered one over ``HEAD_DT_SHARE``; the limbs keep theirs."""
+    """The fit's own body rendered with its head capsule 1.0x, 1.4x and 2.1x as wide: the
+    radius estimate reads the head's half-width across the neck -> head line at the start
+    head off the silhouettes (a capsule's is its radius in every view), so it gives the
+    rendered factor back; without the head it keeps 1, and the limbs keep theirs."""
     from hullskel.worker.rigid.fit.model import CAPSULE_INDEX, CAPSULES
-    from hullskel.worker.rigid.fit.solve import HEAD_DT_SHARE, estimate_radius_scale
+    from hullskel.worker.rigid.fit.solve import estimate_radius_scale
 
     scale = np.ones(len(CAPSULES))
     scale[CAPSULE_INDEX["head"]] = head_scale
@@ -571,7 +571,7 @@ def test_the_head_capsule_is_sized_from_the_silhouettes(walk, head_scale):
     views = make_views(walk.rig, sils, 0.5)
     model = BodyModel(walk.joints, L, 1750.0, walk.rig.up)
     got = estimate_radius_scale(model, views, walk.joints["head"])
-    assert got[CAPSULE_INDEX["head"]] == pytest.approx(head_scale / HEAD_DT_SHARE, rel=0.06)
+    assert got[CAPSULE_INDEX["head"]] == pytest.approx(head_scale, rel=0.06)
     without = estimate_radius_scale(model, views)
     assert without[CAPSULE_INDEX["head"]] == 1.0
     others = [i for i in range(len(CAPSULES)) if i != CAPSULE_INDEX["head"]]

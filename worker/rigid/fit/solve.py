@@ -383,7 +383,7 @@ def estimate_radius_scale(
     axis (the lower quartile over the views, so that views where it merges with the trunk
     do not count) over the model's radius; left and right averaged, within 0.7..1.4.
     With ``head`` (the rigid stage's head centre, world units) the head capsule's too
-    (:data:`HEAD_DT_SHARE`): a head far from the sheet's size (CesiumMan's is twice as
+    (:data:`HEAD_SCALE_CLIP`): a head far from the sheet's size (CesiumMan's is twice as
     wide) is otherwise covered by lifting the chest into it."""
     scale = np.ones(len(CAPSULES))
     if not views:
@@ -407,24 +407,45 @@ def estimate_radius_scale(
     for name in SCALED:
         other = name.replace("left", "right") if "left" in name else name.replace("right", "left")
         scale[CAPSULE_INDEX[name]] = float(np.clip(0.5 * (ratios[name] + ratios[other]), 0.7, 1.4))
-    if head is not None and HEAD_SCALE_CLIP[1] > HEAD_SCALE_CLIP[0]:
+    if head is not None:
         ih = CAPSULE_INDEX["head"]
-        r = []
-        for v in views:
-            uv, z = project(v, np.asarray(head, dtype=np.float64)[None])
-            r.append(float(bilinear(v.dt_in, uv)[0]) / (v.f * v.scale) * float(z[0]))
-        q = float(np.percentile(r, 25)) / (HEAD_DT_SHARE * model.radii[ih, 0])
+        neck = pose.joints[0, 1]  # the model's neck at the start pose
+        r = [_half_width(v, np.asarray(head, dtype=np.float64), neck) for v in views]
+        q = float(np.median(r)) / model.radii[ih, 0]
         scale[ih] = float(np.clip(q, *HEAD_SCALE_CLIP))
     return scale
 
 
-#: The head capsule's radius from the silhouettes: the distance to the background at the
-#: rigid stage's head centre (lower quartile over the views: the head's smallest
-#: half-width, front to back) over this share of the model's radius, which the sheet's
-#: head shows there (dev generator bodies: 0.74-0.88) ...
-HEAD_DT_SHARE = 0.82
-#: ... within these factors (CesiumMan-like heads are twice the sheet's across).
-HEAD_SCALE_CLIP = (0.85, 1.8)
+#: The head capsule's radius factor from the silhouettes (:func:`_half_width` at the rigid
+#: stage's head centre, the median over the views, over the model's radius: a capsule's
+#: half-width is its radius in every view, so the sheet's head gives ~1, dev generator
+#: bodies 0.96-0.98) within these factors: CesiumMan-like cartoon heads are over twice the
+#: sheet's across (uncovered, the fit lifted the chest into the head's lower part). The
+#: first version, the inside distance at the head centre (lower quartile) over a share of
+#: the model's radius fitted to the generator's heads (0.82), did about as well on the dev
+#: split (within 1 mm a group) but read the cartoon heads' smallest half-width only.
+HEAD_SCALE_CLIP = (0.8, 2.5)
+
+
+def _half_width(v: View, centre: np.ndarray, neck: np.ndarray) -> float:
+    """Half the silhouette's width (world units at ``centre``'s depth) through the
+    projected ``centre``, across the projected ``neck`` -> ``centre`` line: the run of
+    foreground pixels each way, found by stepping by the inside distance (sphere tracing
+    on ``v.dt_in``)."""
+    (c, n), z = project(v, np.stack([centre, neck]))
+    d = c - n
+    nd = float(np.hypot(*d))
+    perp = np.array([-d[1], d[0]]) / nd if nd > 1e-6 else np.array([1.0, 0.0])
+    total = 0.0
+    for sg in (1.0, -1.0):
+        t = 0.0
+        for _ in range(64):
+            dt = float(bilinear(v.dt_in, c + sg * t * perp))
+            if dt < 0.75:
+                break
+            t += max(dt - 0.5, 0.5)
+        total += t
+    return 0.5 * total / (v.f * v.scale) * float(z[0])
 
 
 # --------------------------------------------------------------------------- hypotheses

@@ -120,13 +120,14 @@ def test_stylised_subject_is_far_from_the_sheet_and_stands_its_stature():
         )
         assert 0.67 < legs < 0.83
         assert 1.3 <= p["head_size"] <= 1.6
+        assert 1.0 <= p["head_width"] / p["head_size"] <= 1.4
         assert 0.8 <= p["upper_arm"] / DEFAULT_PROPORTIONS["upper_arm"] <= 1.2
         body = posed_body("stand", s)
         lo, hi = body.bounds()
         assert lo[2] == pytest.approx(0.0, abs=1e-6)
         assert hi[2] == pytest.approx(s.height, rel=0.003)
     # the default and random subjects are as before: no head_size, the sheet's head
-    assert "head_size" not in Subject.random(3).proportions
+    assert not {"head_size", "head_width"} & set(Subject.random(3).proportions)
 
 
 def test_fit_measures_a_stylised_body():
