@@ -626,6 +626,11 @@ RELABEL_KEEP = 3
 #: A relabelling whose chain ends lie farther than their limbs reach, by more than this
 #: many leg lengths (hip to ankle) in all, is not tried.
 RELABEL_SLACK = 0.5
+#: An upright body whose leg chain ends more than this many leg lengths above its hip
+#: gets the relabelled starts too: dev MakeHuman's punch with four cameras (the punching
+#: arm taken for a leg) 256 -> 151 mm, its 4-camera group 68.9 -> 55.8; no other dev frame
+#: changed, nor with -0.25.
+LEG_RAISED = 0.0
 #: An arm's and a leg's chain reach this many times shoulder-to-wrist and hip-to-ankle
 #: (ANTHROPOMETRY.md: a hand is 0.108 H, 0.33 of the arm's 0.33 H; a foot's toes lie
 #: 0.12 H beyond the ankle, 0.25 of the leg's 0.49 H).
@@ -684,7 +689,8 @@ def relabel_hypotheses(
     up: np.ndarray,
 ) -> list[tuple[str, dict[str, np.ndarray]]]:
     """Starts for a body that is not upright (its trunk more than 53 deg from ``up``, or an
-    upright answer whose chains end beyond its limbs' reach): the rigid stage labelled its
+    upright answer whose chains end beyond its limbs' reach or with a leg's chain ending
+    above its hip, :data:`LEG_RAISED`): the rigid stage labelled its
     five chains (spine, arms, legs) from the shape alone, and may have taken a leg for an
     arm or the head's end of the trunk for the pelvis', or placed the joints off its
     chains. Each assignment of the five chain ends to head, hands and feet is a start
@@ -708,7 +714,13 @@ def relabel_hypotheses(
         # upright: the rigid stage's labels lean on up, and hold -- unless its chains end
         # beyond its limbs' reach (a body curled upside down in a roll, taken as upright)
         labelled = {k: p[-1] for k, p in paths.items()}
-        if _reach_excess(labelled, J, lengths) <= RELABEL_SLACK * leg:
+        # ... or a leg's chain ends above its hip (an arm reaching forward, taken for a
+        # leg where four cameras merge the legs into one column)
+        raised = max(float((paths[f"{s}_leg"][-1] - J[f"{s}_hip"]) @ up) for s in ("left", "right"))
+        if (
+            _reach_excess(labelled, J, lengths) <= RELABEL_SLACK * leg
+            and raised <= LEG_RAISED * leg
+        ):
             return []
     a = a / np.linalg.norm(a)
     centre = 0.5 * (J["neck"] + hip_mid)

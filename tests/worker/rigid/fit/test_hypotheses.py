@@ -142,6 +142,37 @@ def test_an_upright_answer_whose_chains_end_beyond_reach_is_relabelled(body):
             assert all(np.allclose(H[n], _swap(plain, _ARM + _LEG)[n]) for n in JOINT_NAMES)
 
 
+def test_an_arm_reaching_forward_taken_for_a_leg_is_relabelled(body):
+    """Upright, the left arm punching forward at shoulder height, four cameras: the hull
+    merges the legs into one column (one leg chain) and the other arm into the trunk (a
+    stub down to the hip); the rigid stage took the punching arm's chain for the left leg
+    and the stub for the left arm. Every chain ends within its limb's reach, but a leg's
+    ends above its hip: the relabellings are tried, and one puts the arm on its chain."""
+    truth = dict(body)
+    L = segment_lengths_of(truth)
+    lat = truth["left_shoulder"] - truth["right_shoulder"]
+    fwd = np.cross(lat, UP) / np.linalg.norm(np.cross(lat, UP))
+    truth["left_elbow"] = truth["left_shoulder"] + L["shoulder_elbow"] * fwd
+    truth["left_wrist"] = truth["left_elbow"] + L["elbow_wrist"] * fwd
+    chains = _chains(truth)
+    stub = np.linspace(truth["neck"], truth["right_hip"] + 0.3 * lat, 30)
+    segments = dict(chains, left_leg=chains["left_arm"], left_arm=stub, right_arm=stub)
+    rigid = dict(truth)
+    rigid["left_knee"], rigid["left_ankle"] = truth["left_elbow"], truth["left_wrist"]
+    for s in ("left", "right"):
+        rigid[f"{s}_elbow"] = 0.5 * (truth[f"{s}_shoulder"] + stub[-1])
+        rigid[f"{s}_wrist"] = stub[-1]
+
+    def arm_error(J: dict[str, np.ndarray]) -> float:
+        return max(np.linalg.norm(J[n] - truth[n]) for n in ("left_elbow", "left_wrist"))
+
+    assert arm_error(rigid) > 300.0  # the premise: the arm on the leg's chain
+    assert relabel_hypotheses(truth, chains, L, UP) == []  # the true labels: none
+    hyps = relabel_hypotheses(rigid, segments, L, UP)
+    assert hyps, "a leg above its hip must be relabelled"
+    assert min(arm_error(H) for _, H in hyps) < 40.0
+
+
 def test_limb_to_follows_its_chain():
     """Straight chain: both joints on it at the bone lengths from the base. A chain bent at
     a right angle (an elbow) with a hand beyond the wrist: the middle joint at the bend,
