@@ -149,13 +149,15 @@ class FitSummary(_Open):
     """The body fit's outcome: the labelling hypothesis that won, its energy (mean robust
     cost per residual, px^2), the solver's iterations, the stage's ms and the segment
     lengths of the fitted joints (rig units; measured from the silhouettes unless
-    ``params.subject.segment_lengths`` gave them)."""
+    ``params.subject.segment_lengths`` gave them) and how many 2-D keypoints
+    (``params.keypoints``) joined its energy."""
 
     hypothesis: str
     energy: float
     iterations: int
     ms: float
     lengths: dict[str, float] | None = None
+    keypoints: int = 0
 
 
 class Result(_Open):

@@ -169,6 +169,8 @@ def fit_stage(
             "ms": f.ms,
             # five significant digits: rigs are in mm or in m
             "lengths": {k: float(f"{v:.5g}") for k, v in f.lengths.items()},
+            # the 2-D keypoints that joined the energy (params.keypoints; 0 without)
+            "keypoints": f.keypoints,
         },
     }
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import httpx
 import pytest
 from hullskel.service.cli import main
 from video_models import DEMO, needs_demo, needs_models, require_models  # noqa: F401
@@ -59,6 +60,13 @@ def test_take_videos_on_five_frames_of_the_demo(real_server, tmp_path, capsys, f
     ] + ["keypoints.json"]  # the landmarks, sent with each frame as params.keypoints
     kps = json.loads((masks / "f000" / "keypoints.json").read_text())
     assert sorted(kps) == [f"int_cam0{i}_img" for i in range(1, 5)]
+    # ... and each frame's fit used them (the landmarks reached the jobs' params)
+    take = httpx.get(f"{real_server.url}/v1/takes/{view['id']}", timeout=30).json()
+    assert len(take["frames"]) == 5
+    for fr in take["frames"]:
+        r = httpx.get(f"{real_server.url}/v1/jobs/{fr['job_id']}/result", timeout=30)
+        assert r.status_code == 200, r.text
+        assert r.json()["fit"]["keypoints"] >= 20, (fr["job_id"], r.json()["fit"])
     text = out.read_text()
     assert text.startswith("HIERARCHY") and "MOTION" in text
     assert "Frames: 5" in text

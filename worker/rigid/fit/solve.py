@@ -155,6 +155,9 @@ class FitResult:
     #: The eight segment lengths the fitted joints have (world units): fitted with
     #: ``free_lengths``, else the given ones (times an arms-up hypothesis's stature factor).
     lengths: dict[str, float] = field(default_factory=dict)
+    #: How many 2-D keypoints joined the energy (``params.keypoints`` on cameras of the rig
+    #: with a confidence; 0 without).
+    keypoints: int = 0
 
 
 def _huber(r: np.ndarray, n_img: int) -> tuple[float, np.ndarray]:
@@ -1007,6 +1010,7 @@ def fit_body(
         theta=theta,
         model=model,
         lengths=model.lengths_at(theta),
+        keypoints=len(kp) if kp is not None else 0,
     )
 
 

@@ -295,6 +295,9 @@ def test_the_pipeline_passes_params_keypoints_to_the_fit():
     J = {k: np.asarray(v) for k, v in plain["joints"].items()}
     Jk = {k: np.asarray(v) for k, v in given["joints"].items()}
     assert _lr_ok(J, truth) and _lr_ok(Jk, _swap(truth)), given["fit"]
+    # the summary says how many keypoints joined the energy
+    n_kps = sum(1 for cam in kps.values() for v in cam.values() if v[2] > 0)
+    assert plain["fit"]["keypoints"] == 0 and given["fit"]["keypoints"] == n_kps > 0
 
 
 def _bench(script: str, *args: str) -> str:
