@@ -135,7 +135,8 @@ def test_pipeline_runs_the_fit_by_default_and_fit_false_gives_the_rigid_answer()
     on = run_frame(rig, sils, {"resolution": 48}, progress=lambda s, f: seen.append(s))
     off = run_frame(rig, sils, {"resolution": 48, "fit": False})
     assert "fit" in seen and seen.index("fit") > seen.index("rigid")
-    assert set(on["fit"]) == {"hypothesis", "energy", "iterations", "ms", "lengths"}
+    assert set(on["fit"]) == {"hypothesis", "energy", "iterations", "ms", "lengths", "keypoints"}
+    assert on["fit"]["keypoints"] == 0  # no params.keypoints
     assert set(on["fit"]["lengths"]) == set(LENGTH_PARAMS)
     assert on["timings_ms"]["fit"] > 0
     assert "fit" not in off and "fit" not in off["timings_ms"]
