@@ -12,8 +12,10 @@ and with ``--fit`` the body fit, the product's default); the baseline is 3-D thi
 (``skimage.morphology.skeletonize``) of the same hull fed to the same rigid stage, no fit.
 It prints MPJPE (mm) per joint and group, the share of frames with all 15 joints, the share
 with left/right right, with and without the true segment lengths, the rigid stage's, the
-fit's and the whole frame's median time; ``--json PATH`` writes the per-group figures
-(``tests/test_accuracy_regression.py`` holds the README's quick-subset figures with them).
+fit's and the whole frame's median time (every kernel compiled first on the bundled sample,
+``pipeline.warm_up``, so that no stage time is Numba's compile); ``--json PATH`` writes the
+per-group figures (``tests/test_accuracy_regression.py`` holds the README's quick-subset
+figures with them).
 
 Body families (``--family``), each reported in its own tables:
 - ``generator``: our own bodies (``hullskel.worker.synthetic.make_capture``), groups below;
@@ -518,6 +520,12 @@ def main(argv: list[str] | None = None) -> int:
             if not fr:
                 print(f"[{fam}: no frames in the {args.split} split]")
             todo += [(fam, g, kw) for g, kw in fr]
+    if args.skeleton != "thinning":
+        # every kernel compiled once on the bundled sample (no bench frame): the first
+        # frame's stage times are then a warm worker's, not Numba's compile (seconds)
+        from hullskel.worker.pipeline import warm_up
+
+        warm_up(spectra=False)
     for fam, group, kw in todo:
         cap = _capture(kw)
         truth = cap.joints
