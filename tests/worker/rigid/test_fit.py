@@ -577,3 +577,27 @@ def test_the_head_capsule_is_sized_from_the_silhouettes(walk, head_scale):
     assert without[CAPSULE_INDEX["head"]] == 1.0
     others = [i for i in range(len(CAPSULES)) if i != CAPSULE_INDEX["head"]]
     assert np.allclose(got[others], without[others])
+
+
+def test_the_head_half_width_matches_a_pixel_walking_twin(walk):
+    """``solve._half_width`` (steps by the inside distance) against walking the silhouette
+    pixel by pixel (quarter-pixel steps on ``dt_in > 0``) from the projected head across
+    the neck-head line: the same run, to a pixel, in every view."""
+    from hullskel.worker.rigid.fit.energy import bilinear, project
+    from hullskel.worker.rigid.fit.solve import _half_width
+
+    views = make_views(walk.rig, walk.silhouettes, 0.5)
+    head, neck = np.asarray(walk.joints["head"]), np.asarray(walk.joints["neck"])
+    for v in views:
+        (c, n), z = project(v, np.stack([head, neck]))
+        d = (c - n) / np.linalg.norm(c - n)
+        perp = np.array([-d[1], d[0]])
+        run = 0.0
+        for sg in (1.0, -1.0):
+            t = 0.0
+            while bilinear(v.dt_in, c + sg * (t + 0.25) * perp) >= 0.75:
+                t += 0.25
+            run += t
+        px_per_world = (v.f * v.scale) / float(z[0])
+        got = _half_width(v, head, neck) * px_per_world
+        assert got == pytest.approx(0.5 * run, abs=1.0), v
