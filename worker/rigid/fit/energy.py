@@ -22,7 +22,15 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from hullskel.worker.rigid.fit.model import LENGTH_PARAMS, LIMBS, N_PARAMS, BodyModel, Pose, cross
+from hullskel.worker.rigid.fit.model import (
+    LENGTH_PARAMS,
+    LIMBS,
+    N_PARAMS,
+    SL_SPINE,
+    BodyModel,
+    Pose,
+    cross,
+)
 from numba import njit
 
 #: Outline stations along each capsule's axis (both sides at each) plus the two caps.
@@ -588,12 +596,13 @@ def _views_kernel(
 #: Prior weights, px-equivalents: per radian of a joint rotation away from the start, per
 #: unit (sine) of a joint-limit violation.
 W_REG, W_KNEE, W_HIP, W_TWIST, W_HEAD = 4.0, 60.0, 40.0, 40.0, 40.0
-#: ... but the spine's bend and twist (the chest on the pelvis) per radian from the start:
-#: with ``W_REG`` the fit tilted the pelvis under a still chest to fit the buttocks with the
-#: thighs (dev MakeHuman, clean: the fitted torso 33 mm further forward of the hips than
-#: the truth's, the rigid stage's 2 mm); dev MakeHuman 24.8 / 36.1 / 73.0 / 86.1 mm (clean 7, noise 7, 4 cameras, hard) ->
-#: 25.7 / 34.4 / 68.2 / 65.0, with given lengths clean 23.9 -> 17.9; the generator's groups
-#: 0.2-2.1 mm better but hard (35.9 -> 36.8); 20 and 150 about as good, 400 worse on hard.
+#: ... but the spine's bend and twist (the chest on the pelvis, ``SL_SPINE``) per radian
+#: from the start: with ``W_REG`` the fit tilted the pelvis under a still chest to fit the
+#: buttocks with the thighs (dev MakeHuman, clean: the fitted torso 33 mm further forward
+#: of the hips than the truth's, the rigid stage's 2 mm). Dev split: MakeHuman 24.8 / 36.1
+#: / 73.0 / 86.1 mm (clean 7, noise 7, 4 cameras, hard) -> 25.7 / 34.4 / 68.2 / 65.0, with
+#: given lengths clean 23.9 -> 17.9; the generator's groups 0.2-2.1 mm better but hard
+#: (35.9 -> 36.8); 20 and 150 about as good, 400 worse on hard.
 W_SPINE = 60.0
 #: Free segment lengths: px-equivalents per unit of relative change from the model's
 #: length (the given one; free, the anthropometric prior with the limbs and the trunk
@@ -661,7 +670,7 @@ def _prior_kernel(
     for b in range(B):
         i = 0
         for k in range(6, 27):
-            out[b, i] = (w[7] if k < 9 else w[0]) * th[b, k]
+            out[b, i] = (w[7] if k < 9 else w[0]) * th[b, k]  # 6..8: SL_SPINE
             i += 1
         if nl > 0:
             for r in range(wlen.shape[0]):
@@ -693,7 +702,7 @@ def _prior_kernel(
 def prior_residuals_numpy(model: BodyModel, theta: np.ndarray, pose: Pose) -> np.ndarray:
     """The NumPy twin of :func:`prior_residuals` (same residuals, same order)."""
     th = np.atleast_2d(theta)
-    res = [W_SPINE * th[:, 6:9], W_REG * th[:, 9:N_PARAMS]]
+    res = [W_SPINE * th[:, SL_SPINE], W_REG * th[:, SL_SPINE.stop : N_PARAMS]]
     if th.shape[1] > N_PARAMS:  # free lengths: a pull to the given ones, and bounds
         s = th[:, N_PARAMS:]
         res.append(s @ W_LEN.T)

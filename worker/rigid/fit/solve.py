@@ -49,6 +49,7 @@ from hullskel.worker.rigid.fit.jacobian import normal_equations
 from hullskel.worker.rigid.fit.model import (
     CAPSULE_INDEX,
     CAPSULES,
+    JI,
     N_LENGTHS,
     N_PARAMS,
     N_PARAMS_FREE,
@@ -412,8 +413,9 @@ def estimate_radius_scale(
         scale[CAPSULE_INDEX[name]] = float(np.clip(0.5 * (ratios[name] + ratios[other]), 0.7, 1.4))
     if head is not None:
         ih = CAPSULE_INDEX["head"]
-        neck = pose.joints[0, 1]  # the model's neck at the start pose
-        r = [_half_width(v, np.asarray(head, dtype=np.float64), neck) for v in views]
+        neck = pose.joints[0, JI["neck"]]  # the model's neck at the start pose
+        centre = np.asarray(head, dtype=np.float64)
+        r = [_half_width(v, centre, neck) for v in views]
         q = float(np.median(r)) / model.radii[ih, 0]
         scale[ih] = float(np.clip(q, *HEAD_SCALE_CLIP))
     return scale
@@ -421,8 +423,8 @@ def estimate_radius_scale(
 
 #: The head capsule's radius factor from the silhouettes (:func:`_half_width` at the rigid
 #: stage's head centre, the median over the views, over the model's radius: a capsule's
-#: half-width is its radius in every view, so the sheet's head gives ~1, dev generator
-#: bodies 0.96-0.98) within these factors: CesiumMan-like cartoon heads are over twice the
+#: half-width is its radius in every view, so the sheet's head gives ~1: three dev
+#: generator walks 0.96-0.98, a dev MakeHuman walk 1.07) within these factors: CesiumMan-like cartoon heads are over twice the
 #: sheet's across (uncovered, the fit lifted the chest into the head's lower part). The
 #: first version, the inside distance at the head centre (lower quartile) over a share of
 #: the model's radius fitted to the generator's heads (0.82), did about as well on the dev
