@@ -523,8 +523,44 @@ def hypotheses(
                 lengths["elbow_wrist"], up,
             )  # fmt: skip
         out.append((f"head_from_{head_from}_arm", H))
+        hanging = _head_on_chain_arms_hanging(J, chains[head_from][-1], lengths, up)
+        if hanging is not None:
+            out.append((f"head_from_{head_from}_arm_hanging", hanging))
     out += arms_up_hypotheses(J, segments, lengths, up, scales)
     return out
+
+
+#: An arm hanging at this many radians out from the trunk's side (a relaxed stance:
+#: ANTHROPOMETRY.md's arms hang close to the thighs).
+HANG_OUT = 0.15
+
+
+def _head_on_chain_arms_hanging(
+    J: dict[str, np.ndarray], end: np.ndarray, lengths: dict[str, float], up: np.ndarray
+) -> dict[str, np.ndarray] | None:
+    """A start whose head is at the end of an arm's chain and whose arms hang: the
+    trunk slid along ``up`` until its head sits where the chain ends (as
+    :func:`_start_from_ends` slides it), both arms straight down, :data:`HANG_OUT` out
+    from the side. Why: an arm held against the trunk merges with it in the hull, so the
+    rigid stage may take the head's chain for an arm and end its spine on a shoulder,
+    the neck a head's length low (test generator, standing under noise: the neck 148 mm
+    low, the hanging arm followed up the spine); the head-from-arm start keeps that neck
+    and arm. None where the chain ends below that head (it would slide the trunk down)."""
+    past = HEAD_BELOW_SKELETON_END * (lengths["hip_knee"] + lengths["knee_ankle"]) / _LEG_SHARE
+    slide = float((end - J["neck"]) @ up) - lengths["neck_head"] - past
+    if slide < 0.0:
+        return None
+    H = dict(J)
+    for n in ("torso", "neck", "left_shoulder", "right_shoulder", "left_hip", "right_hip"):
+        H[n] = J[n] + slide * up
+    H["head"] = H["neck"] + lengths["neck_head"] * up
+    for s in ("left", "right"):
+        side = H[f"{s}_shoulder"] - H["neck"]
+        side = side - float(side @ up) * up
+        d = _unit3(-up + HANG_OUT * _unit3(side, np.zeros(3)), -up)
+        H[f"{s}_elbow"] = H[f"{s}_shoulder"] + lengths["shoulder_elbow"] * d
+        H[f"{s}_wrist"] = H[f"{s}_elbow"] + lengths["elbow_wrist"] * d
+    return H
 
 
 #: Stature factors tried for the arms-up template when the subject's size is not given:

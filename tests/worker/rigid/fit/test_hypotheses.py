@@ -9,6 +9,7 @@ from hullskel.worker.joint_set import JOINT_NAMES, segment_lengths_of
 from hullskel.worker.rigid.fit.solve import (
     _ARM,
     _LEG,
+    _head_on_chain_arms_hanging,
     _limb_to,
     _swap,
     hypotheses,
@@ -247,3 +248,30 @@ def test_upside_down_cartwheel_is_labelled_in_the_bodys_frame(t, kw):
     assert any("not upright" in w for w in r["warnings"]), r["warnings"]
     err = [float(np.linalg.norm(np.asarray(r["joints"][n]) - cap.joints[n])) for n in JOINT_NAMES]
     assert np.mean(err) < 100.0, err
+
+
+def test_a_head_taken_for_an_arm_over_a_low_spine_gets_a_hanging_start():
+    """Standing with the arms against the trunk (merged in the hull), the rigid stage may
+    take the head's chain for the left arm and end its spine on the left shoulder, the
+    trunk a head's length low (test generator frame, standing under noise: neck 148 mm
+    low). The head-from-arm start keeps that low neck and follows the arm up the spine;
+    the hanging start slides the trunk up under the head and lets the arms hang."""
+    T = {n: np.asarray(v, float) for n, v in posed_body("stand").joints.items()}
+    L = segment_lengths_of(T)
+    true = _chains(T)
+    rigid = dict(T)
+    for n in ("torso", "neck", "left_shoulder", "right_shoulder", "left_hip", "right_hip"):
+        rigid[n] = T[n] - 0.8 * L["neck_head"] * UP
+    to_shoulder = T["left_shoulder"] - rigid["neck"]
+    rigid["head"] = rigid["neck"] + L["neck_head"] * to_shoulder / np.linalg.norm(to_shoulder)
+    chains = dict(true)
+    chains["spine"] = np.linspace(rigid["torso"], T["left_shoulder"], 30)
+    chains["left_arm"] = np.vstack([np.linspace(rigid["neck"], T["head"], 20), true["spine"][-10:]])
+    rigid["left_elbow"], rigid["left_wrist"] = chains["left_arm"][10], chains["left_arm"][-1]
+    hyps = dict(h[:2] for h in hypotheses(rigid, chains, L, UP))
+    assert _mpjpe(hyps["head_from_left_arm_hanging"], T) < 20.0
+    others = [_mpjpe(H, T) for name, H in hyps.items() if name != "head_from_left_arm_hanging"]
+    assert min(others) > 100.0
+    # a chain that ends below where the head would sit gives no such start
+    low = rigid["neck"] + 0.5 * L["neck_head"] * UP
+    assert _head_on_chain_arms_hanging(rigid, low, L, UP) is None
