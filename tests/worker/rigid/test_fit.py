@@ -403,9 +403,16 @@ def test_the_pipeline_fits_lengths_unless_the_subject_gives_them():
 def test_the_fused_normal_equations_match_those_of_the_materialised_jacobian(walk, n_params):
     """``normal_equations`` (the Jacobian's rows added to J^T W J as they are made, all
     views in one call) against ``solve._normal_equations`` of ``residuals_and_jacobian``'s
-    Jacobian with ``solve._huber``'s weights, per-view kernels and all views packed."""
+    Jacobian with ``solve._robust``'s weights, per-view kernels and all views packed:
+    every image row Huber, and ``E_cover``'s rows Cauchy (the solver's losses)."""
+    from hullskel.worker.rigid.fit.energy import n_outline
     from hullskel.worker.rigid.fit.jacobian import normal_equations, residuals_and_jacobian
-    from hullskel.worker.rigid.fit.solve import HUBER_PX, _huber, _normal_equations
+    from hullskel.worker.rigid.fit.solve import (
+        COVER_CAUCHY_PX,
+        HUBER_PX,
+        _normal_equations,
+        _robust,
+    )
 
     model = BodyModel(walk.joints, segment_lengths_of(walk.joints), 1750.0, walk.rig.up)
     rng = np.random.default_rng(7)
@@ -416,15 +423,23 @@ def test_the_fused_normal_equations_match_those_of_the_materialised_jacobian(wal
             theta = rng.normal(0.0, 0.15, n_params)
             theta[:3] = rng.normal(0.0, 20.0, 3)
             r, J, n_img = residuals_and_jacobian(model, list(views), theta)
-            _, w = _huber(r, n_img)
-            assert np.any(w < 1.0)  # some residuals beyond the Huber threshold
-            A, g = _normal_equations(np.ascontiguousarray(J), w, r)
-            for vs in (views, list(views)):  # packed, and one kernel call per view
-                r2, A2, g2, n2 = normal_equations(model, vs, theta, HUBER_PX)
-                assert n2 == n_img
-                np.testing.assert_array_equal(r2, r)
-                np.testing.assert_allclose(A2, A, rtol=1e-10, atol=1e-9 * np.abs(A).max())
-                np.testing.assert_allclose(g2, g, rtol=1e-10, atol=1e-9 * np.abs(g).max())
+            n_out = n_outline(views, model)
+            assert 0 < n_out < n_img
+            for cover, split in ((0.0, None), (COVER_CAUCHY_PX, n_out)):
+                _, w = _robust(r, n_img, split)
+                assert np.any(w < 1.0)  # some residuals beyond the Huber threshold
+                A, g = _normal_equations(np.ascontiguousarray(J), w, r)
+                for vs in (views, list(views)):  # packed, and one kernel call per view
+                    r2, A2, g2, n2 = normal_equations(model, vs, theta, HUBER_PX, cover=cover)
+                    assert n2 == n_img
+                    np.testing.assert_array_equal(r2, r)
+                    np.testing.assert_allclose(A2, A, rtol=1e-10, atol=1e-9 * np.abs(A).max())
+                    np.testing.assert_allclose(g2, g, rtol=1e-10, atol=1e-9 * np.abs(g).max())
+            # the two losses weigh the cover rows differently, the outline's alike
+            _, wh = _robust(r, n_img)
+            _, wc = _robust(r, n_img, n_out)
+            np.testing.assert_array_equal(wh[:n_out], wc[:n_out])
+            assert not np.allclose(wh[n_out:n_img], wc[n_out:n_img])
 
 
 def test_the_packed_image_residuals_match_the_per_view_ones(walk):
@@ -542,7 +557,29 @@ def test_the_compiled_costs_and_damped_steps_match_their_numpy_twins():
 
     rng = np.random.default_rng(11)
     R = rng.normal(0.0, 4.0, (3, 500))
-    np.testing.assert_allclose(_costs(R, 480), _costs_numpy(R, 480), rtol=1e-12)
+    R[:, 300:480] *= 5.0  # cover rows far out, where the two losses part
+    for n_out in (None, 300):
+        np.testing.assert_allclose(_costs(R, 480, n_out), _costs_numpy(R, 480, n_out), rtol=1e-12)
+    assert _costs(R, 480, 300)[0] < _costs(R, 480)[0]  # Cauchy grows slower than Huber
+    # and the losses themselves, one residual at a time
+    from hullskel.worker.rigid.fit.solve import COVER_CAUCHY_PX, HUBER_PX
+
+    def plain(row, n_img, n_out):
+        total = 0.0
+        for i, x in enumerate(row):
+            a = abs(x)
+            if i >= n_img:
+                total += 0.5 * x * x
+            elif i >= n_out:
+                total += 0.5 * COVER_CAUCHY_PX**2 * np.log(1.0 + (a / COVER_CAUCHY_PX) ** 2)
+            elif a <= HUBER_PX:
+                total += 0.5 * a * a
+            else:
+                total += HUBER_PX * (a - 0.5 * HUBER_PX)
+        return total
+
+    np.testing.assert_allclose(_costs(R, 480, 300), [plain(r, 480, 300) for r in R], rtol=1e-12)
+    np.testing.assert_allclose(_costs(R, 480), [plain(r, 480, 480) for r in R], rtol=1e-12)
     J = rng.normal(0.0, 1.0, (300, 27)) * (rng.random((300, 27)) < 0.3)
     A, g = J.T @ J, J.T @ rng.normal(0.0, 1.0, 300)
     lams = (1e-3, 0.1, 10.0)
@@ -601,3 +638,29 @@ def test_the_head_half_width_matches_a_pixel_walking_twin(walk):
         px_per_world = (v.f * v.scale) / float(z[0])
         got = _half_width(v, head, neck) * px_per_world
         assert got == pytest.approx(0.5 * run, abs=1.0), v
+
+
+def test_a_shadow_on_the_floor_does_not_pull_a_raised_foot_down(monkeypatch):
+    """A kick with a cast shadow on the floor (the noise preset's blob, under and between
+    the feet): silhouette pixels no body part is near. ``E_cover``'s Cauchy loss lets
+    them be; with the Huber loss on them (``COVER_CAUCHY_PX`` = 0, as before) they drag
+    the raised foot down to the floor (its ankle ~185 mm off)."""
+    import hullskel.worker.rigid.fit.solve as solve
+    from hullskel.worker.pipeline import run_frame
+
+    cap = make_capture(
+        pose="kick", n_cameras=7, noise={"shadow": 1.0}, seed=22, yaw_deg=251.0, subject="random"
+    )
+
+    def errors() -> dict[str, float]:
+        res = run_frame(cap.rig, cap.silhouettes, {"fit": True})
+        return {
+            n: float(np.linalg.norm(np.asarray(res["joints"][n]) - cap.joints[n]))
+            for n in JOINT_NAMES
+        }
+
+    e = errors()
+    assert np.mean(list(e.values())) < 20.0
+    assert e["left_ankle"] < 60.0  # the raised foot
+    monkeypatch.setattr(solve, "COVER_CAUCHY_PX", 0.0)
+    assert errors()["left_ankle"] > 120.0  # the test's premise: the shadow does pull

@@ -718,6 +718,12 @@ def prior_residuals_numpy(model: BodyModel, theta: np.ndarray, pose: Pose) -> np
     return np.concatenate(res, axis=1)
 
 
+def n_outline(views: list[View], model: BodyModel) -> int:
+    """How many of :func:`residuals`' image residuals are ``E_out``'s (the outline's
+    points: every capsule's in every view; ``E_cover``'s follow them)."""
+    return len(views) * len(model.radii) * (2 * len(STATIONS) + 2)
+
+
 def residuals(model: BodyModel, views: list[View], theta: np.ndarray) -> tuple[np.ndarray, int]:
     """All residuals ``(B, N)`` of parameter vectors ``(B, P)``: image ones first (robust
     loss), then the priors; returns also the number of image residuals."""

@@ -65,11 +65,17 @@ def residuals_and_jacobian(
 
 
 def normal_equations(
-    model: BodyModel, views: list[View], theta: np.ndarray, huber: float, keypoints=None
+    model: BodyModel,
+    views: list[View],
+    theta: np.ndarray,
+    huber: float,
+    keypoints=None,
+    cover: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(residuals ``(N,)``, ``J^T W J`` ``(P, P)``, ``J^T W r`` ``(P,)``, number of image
     residuals) at ``theta``, ``W`` the IRLS weights of the Huber loss at ``huber`` (px) on
-    the image residuals and 1 on the priors (as ``solve._huber``).
+    the image residuals (on ``E_cover``'s, with ``cover`` > 0, of the Cauchy loss at that
+    scale, px) and 1 on the priors (as ``solve._robust``).
 
     The Jacobian of :func:`residuals_and_jacobian` is never materialised: the kernel sums
     its rows per capsule in the capsule's six 2-D primitives as it makes them and adds
@@ -80,15 +86,18 @@ def normal_equations(
     P = len(theta)
     H = np.zeros((P, P))
     g = np.zeros(P)
-    r, (_, _, jp), n_img = _linearise(model, views, theta, float(huber), H, g, keypoints)
+    r, (_, _, jp), n_img = _linearise(
+        model, views, theta, float(huber), H, g, keypoints, float(cover)
+    )
     _finish_normal(H, g, np.ascontiguousarray(jp), r[n_img:])
     return r, H, g, n_img
 
 
-def _linearise(model, views, theta, huber, H=None, g=None, keypoints=None):
+def _linearise(model, views, theta, huber, H=None, g=None, keypoints=None, cover=0.0):
     """(residuals, (per-view E_out Jacobians, per-view E_cover Jacobians, the priors' and
     the keypoints'), n_img); ``huber`` >= 0 accumulates the image rows into ``H``, ``g``
-    instead (the per-view Jacobians come back empty)."""
+    instead (the per-view Jacobians come back empty), ``E_cover``'s with the Cauchy
+    weights at ``cover`` where that is > 0."""
     theta = np.asarray(theta, dtype=np.float64)
     step = GEO_STEP if len(theta) == N_PARAMS else GEO_STEP_FREE
     T = np.vstack([theta[None], theta[None] + np.diag(step)])
@@ -116,14 +125,14 @@ def _linearise(model, views, theta, huber, H=None, g=None, keypoints=None):
     packed = getattr(views, "packed", None)
     if huber >= 0.0 and packed is not None:  # every view in one call
         r_img = _views_normal_kernel(
-            *packed, A, B, dA, dB, radii, STATIONS, float(huber), H, g
+            *packed, A, B, dA, dB, radii, STATIONS, float(huber), float(cover), H, g
         )  # fmt: skip
         return np.concatenate([r_img, rp]), ([], [], jp), len(r_img)
     outs, jouts, covs, jcovs = [], [], [], []
     for v in views:
         o, jo, c, jc = _view_jacobian_kernel(
             v.K, v.dist, v.R, v.t, v.f, v.scale, v.dt_out, v.win(), v.samples, A, B, dA, dB,
-            radii, STATIONS, huber, H, g,
+            radii, STATIONS, huber, float(cover), H, g,
         )  # fmt: skip
         outs.append(o)
         jouts.append(jo)
@@ -235,14 +244,15 @@ def _bilinear_grad(img, x, y):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _view_jacobian_kernel(
-    K, dist, R, t, f, s, dt, win, samples, A, Bc, dA, dB, radii, stations, huber, H, g
+    K, dist, R, t, f, s, dt, win, samples, A, Bc, dA, dB, radii, stations, huber, cover, H, g
 ):  # pragma: no cover - compiled
     """One view's residuals (as ``energy._view_kernel``'s row 0) and their Jacobians.
 
     ``huber`` < 0: the Jacobians are returned (``jout``, ``jcov``; ``H``, ``g`` untouched).
     ``huber`` >= 0 (px): they are not materialised (``(0, P)`` arrays come back): each row
     is added to the normal equations ``H += w j j^T`` (upper triangle), ``g += w j r``
-    with the row's Huber IRLS weight ``w`` at that threshold. A row is ``c^T G[k]``, ``c``
+    with the row's Huber IRLS weight ``w`` at that threshold (an ``E_cover`` row's, with
+    ``cover`` > 0, its Cauchy weight at that scale, as ``solve._robust``). A row is ``c^T G[k]``, ``c``
     its 6 coefficients on capsule ``k``'s primitives, so the rows are summed per capsule
     in the primitives (``M[k] += w c c^T``, ``b[k] += w r c``: 27 products a row instead
     of ~6 n + n^2 / 2 for the row's ``n`` live parameters) and ``H += G^T M G``,
@@ -368,7 +378,7 @@ def _view_jacobian_kernel(
             for c in range(6):
                 cr6[c] = (gx * dp[0, c] + gy * dp[1, c]) / s
             if fused:
-                _add_row(M[k], bv[k], cr6, val / s, huber)
+                _add_row(M[k], bv[k], cr6, val / s, _huber_weight(val / s, huber))
                 continue
             for ip in range(nact[k]):
                 jrow[ip] = 0.0
@@ -452,7 +462,8 @@ def _view_jacobian_kernel(
             cr6[0], cr6[1], cr6[2], cr6[3], cr6[4], cr6[5] = (
                 c0 / s, c1 / s, c2 / s, c3 / s, c4 / s, c5 / s,
             )  # fmt: skip
-            _add_row(M[k], bv[k], cr6, cov[j], huber)
+            w = _cauchy_weight(cov[j], cover) if cover > 0.0 else _huber_weight(cov[j], huber)
+            _add_row(M[k], bv[k], cr6, cov[j], w)
             continue
         for ip in range(nact[k]):
             jrow[ip] = (
@@ -494,12 +505,23 @@ def _view_jacobian_kernel(
 
 
 @njit(cache=True)
-def _add_row(M, b, c, r, huber):  # pragma: no cover - compiled
-    """One row ``c`` (6 primitive coefficients), residual ``r``, into a capsule's
-    ``M += w c c^T`` (upper triangle), ``b += w r c``, ``w`` its Huber IRLS weight (as
-    ``solve._huber``)."""
+def _huber_weight(r, huber):  # pragma: no cover - compiled
+    """The Huber loss' IRLS weight of residual ``r`` at threshold ``huber`` (px)."""
     a = abs(r)
-    w = 1.0 if a <= huber else huber / max(a, 1e-12)
+    return 1.0 if a <= huber else huber / max(a, 1e-12)
+
+
+@njit(cache=True)
+def _cauchy_weight(r, scale):  # pragma: no cover - compiled
+    """The Cauchy loss' IRLS weight of residual ``r`` at ``scale`` (px)."""
+    q = r / scale
+    return 1.0 / (1.0 + q * q)
+
+
+@njit(cache=True)
+def _add_row(M, b, c, r, w):  # pragma: no cover - compiled
+    """One row ``c`` (6 primitive coefficients), residual ``r``, into a capsule's
+    ``M += w c c^T`` (upper triangle), ``b += w r c``, ``w`` its IRLS weight."""
     for i in range(6):
         ci = w * c[i]
         if ci == 0.0:
@@ -512,7 +534,7 @@ def _add_row(M, b, c, r, huber):  # pragma: no cover - compiled
 @njit(cache=True)
 def _views_normal_kernel(
     Ks, dists, Rs, ts, fs, ss, dts, wins, samples, nsm, A, Bc, dA, dB, radii, stations, huber,
-    H, g,
+    cover, H, g,
 ):  # pragma: no cover - compiled  # fmt: skip
     """The fused :func:`_view_jacobian_kernel` of every view of ``energy.pack_views``:
     the image residuals ``(N,)`` in ``energy.image_residuals``' order, their rows added
@@ -525,7 +547,7 @@ def _views_normal_kernel(
     for v in range(V):
         o, _, c, _ = _view_jacobian_kernel(
             Ks[v], dists[v], Rs[v], ts[v], fs[v], ss[v], dts[v], wins[v],
-            samples[v, : nsm[v]], A, Bc, dA, dB, radii, stations, huber, H, g,
+            samples[v, : nsm[v]], A, Bc, dA, dB, radii, stations, huber, cover, H, g,
         )  # fmt: skip
         r[v * n : (v + 1) * n] = o
         r[off : off + nsm[v]] = c

@@ -42,6 +42,7 @@ from hullskel.worker.rigid.fit.energy import (
     bilinear,
     lookup_out,
     make_views,
+    n_outline,
     project,
     residuals,
 )
@@ -62,6 +63,13 @@ from numba import njit
 
 #: Huber threshold, full-resolution px.
 HUBER_PX = 3.0
+#: ``E_cover``'s loss: Cauchy at this scale (full-resolution px; 0: the Huber of the
+#: outline's). Its pull fades beyond the scale (the Huber's stays constant): a silhouette
+#: region no body part is near, a cast shadow on the floor most often, no longer drags a
+#: limb across the image to it (dev generator kicks under noise, the raised foot pulled
+#: down to the shadow under it: 49.9 / 40.5 -> 17.4 / 22.5 mm; the dev noise groups
+#: 26.7 -> 19.8, MakeHuman's 33.9 -> 30.6, the clean ones level).
+COVER_CAUCHY_PX = 6.0
 #: Iterations per hypothesis on the coarse level, and for the two finalists on the fine one.
 COARSE_ITERS, FINE_ITERS = 4, 8
 LEVELS = (0.25, 0.5)
@@ -161,39 +169,60 @@ class FitResult:
     keypoints: int = 0
 
 
-def _huber(r: np.ndarray, n_img: int) -> tuple[float, np.ndarray]:
-    """(cost, IRLS weights) of residuals ``r`` (N,): Huber on the image part, squares on
-    the priors."""
+def _cover_from(n_img: int, n_out: int | None) -> int:
+    """The first ``E_cover`` row: ``n_out`` (the outline's rows) where the cover term has
+    its Cauchy loss, else ``n_img`` (every image row Huber)."""
+    return n_img if n_out is None or COVER_CAUCHY_PX <= 0.0 else int(n_out)
+
+
+def _robust(r: np.ndarray, n_img: int, n_out: int | None = None) -> tuple[float, np.ndarray]:
+    """(cost, IRLS weights) of residuals ``r`` (N,): Huber on the image part (its
+    ``E_cover`` rows, from ``n_out`` on, Cauchy at :data:`COVER_CAUCHY_PX`), squares on
+    the priors. ``n_out``: the outline's rows (``energy.n_outline``); None: all Huber."""
+    k = _cover_from(n_img, n_out)
     a = np.abs(r[:n_img])
     c_img = np.where(a <= HUBER_PX, 0.5 * a * a, HUBER_PX * (a - 0.5 * HUBER_PX))
     w = np.ones_like(r)
     w[:n_img] = np.where(a <= HUBER_PX, 1.0, HUBER_PX / np.maximum(a, 1e-12))
+    if k < n_img:
+        q = a[k:] / COVER_CAUCHY_PX
+        c_img[k:] = 0.5 * COVER_CAUCHY_PX**2 * np.log1p(q * q)
+        w[k:n_img] = 1.0 / (1.0 + q * q)
     return float(c_img.sum() + 0.5 * np.sum(r[n_img:] ** 2)), w
 
 
-def _costs(R: np.ndarray, n_img: int) -> np.ndarray:
-    """``(B,)`` costs of residual rows ``R`` ``(B, N)``: Huber on the first ``n_img``,
-    half squares on the priors (compiled: ~4x cheaper than the NumPy version,
-    :func:`_costs_numpy`, ~2 ms a frame in temporaries)."""
-    return _costs_kernel(np.ascontiguousarray(R, dtype=np.float64), int(n_img), HUBER_PX)
+def _costs(R: np.ndarray, n_img: int, n_out: int | None = None) -> np.ndarray:
+    """``(B,)`` costs of residual rows ``R`` ``(B, N)``: as :func:`_robust` on each row
+    (compiled: ~4x cheaper than the NumPy version, :func:`_costs_numpy`, ~2 ms a frame in
+    temporaries)."""
+    R = np.ascontiguousarray(R, dtype=np.float64)
+    k = _cover_from(n_img, n_out)
+    return _costs_kernel(R, int(n_img), k, HUBER_PX, COVER_CAUCHY_PX)
 
 
-def _costs_numpy(R: np.ndarray, n_img: int) -> np.ndarray:
+def _costs_numpy(R: np.ndarray, n_img: int, n_out: int | None = None) -> np.ndarray:
     """The NumPy twin of :func:`_costs`."""
+    k = _cover_from(n_img, n_out)
     a = np.abs(R[:, :n_img])
-    c = np.where(a <= HUBER_PX, 0.5 * a * a, HUBER_PX * (a - 0.5 * HUBER_PX)).sum(axis=1)
-    return c + 0.5 * np.sum(R[:, n_img:] ** 2, axis=1)
+    c = np.where(a <= HUBER_PX, 0.5 * a * a, HUBER_PX * (a - 0.5 * HUBER_PX))
+    q = a[:, k:] / max(COVER_CAUCHY_PX, 1e-12)
+    c[:, k:] = 0.5 * COVER_CAUCHY_PX**2 * np.log1p(q * q)
+    return c.sum(axis=1) + 0.5 * np.sum(R[:, n_img:] ** 2, axis=1)
 
 
 @njit(cache=True)
-def _costs_kernel(R, n_img, huber):  # pragma: no cover - compiled
+def _costs_kernel(R, n_img, k, huber, cauchy):  # pragma: no cover - compiled
     B, N = R.shape
     out = np.zeros(B)
+    c2 = 0.5 * cauchy * cauchy
     for b in range(B):
         c = 0.0
-        for i in range(n_img):
+        for i in range(k):
             a = abs(R[b, i])
             c += 0.5 * a * a if a <= huber else huber * (a - 0.5 * huber)
+        for i in range(k, n_img):
+            q = R[b, i] / cauchy
+            c += c2 * np.log1p(q * q)
         for i in range(n_img, N):
             c += 0.5 * R[b, i] * R[b, i]
         out[b] = c
@@ -331,18 +360,19 @@ def levenberg_marquardt(
 
     if jacobian not in ("analytic", "fd"):
         raise ValueError(f"jacobian must be 'analytic' or 'fd', got {jacobian!r}")
+    n_out = n_outline(views, model)
 
     def linearise(th: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
         """(r (N,), J^T W J (P, P), J^T W r (P,), n_img) at ``th``, ``W`` the IRLS
-        weights of the Huber loss at ``r``."""
+        weights of the robust losses at ``r`` (:func:`_robust`)."""
         if jacobian == "analytic":
             # fused: the Jacobian's rows go into the normal equations as they are made
-            return normal_equations(model, views, th, HUBER_PX, kp)
+            return normal_equations(model, views, th, HUBER_PX, kp, COVER_CAUCHY_PX)
         h = _fd_step(len(th))
         T = np.vstack([th[None], th[None] + np.diag(h)])
         R, n = all_residuals(T)
         J = np.ascontiguousarray(((R[1:] - R[0]) / h[:, None]).T)
-        _, w = _huber(R[0], n)
+        _, w = _robust(R[0], n, n_out)
         # compiled, not BLAS: a threaded BLAS on a loaded machine costs ~10x on this size;
         # the many all-zero columns (covered samples, outline points inside) are skipped
         A, g = _normal_equations(J, w, R[0])
@@ -350,12 +380,12 @@ def levenberg_marquardt(
 
     done = 0
     r, A, g, n_img = linearise(theta)
-    cost = float(_costs(r[None], n_img)[0])
+    cost = float(_costs(r[None], n_img, n_out)[0])
     for _ in range(iterations):
         lams = tuple(lam * f for f in LM_TRIALS)
         trial = theta[None] + _damped_steps(A, g, lams)
         Rt, _ = all_residuals(trial)
-        ct = _costs(Rt, n_img)
+        ct = _costs(Rt, n_img, n_out)
         k = int(np.argmin(ct))
         done += 1
         if ct[k] < cost:
@@ -368,7 +398,7 @@ def levenberg_marquardt(
                     state["converged"] = True
                 break
             r, A, g, _ = linearise(theta)
-            cost = float(_costs(r[None], n_img)[0])
+            cost = float(_costs(r[None], n_img, n_out)[0])
         else:
             lam = min(lam * 100.0, 1e6)
     if state is not None:

@@ -23,7 +23,7 @@ from hullskel.worker.rigid.fit.keypoints import (
     make_keypoints,
 )
 from hullskel.worker.rigid.fit.model import N_PARAMS, N_PARAMS_FREE, BodyModel
-from hullskel.worker.rigid.fit.solve import HUBER_PX, _huber, _normal_equations
+from hullskel.worker.rigid.fit.solve import HUBER_PX, _normal_equations, _robust
 from hullskel.worker.synthetic.capture import make_capture
 
 SIDES = ("hip", "knee", "ankle", "shoulder", "elbow", "wrist")
@@ -136,7 +136,7 @@ def test_the_fused_normal_equations_take_the_keypoint_rows_at_unit_weight(cap):
     views = make_views(cap.rig, cap.silhouettes, 0.5)
     theta = rng.normal(0.0, 0.15, N_PARAMS)
     r, J, n_img = residuals_and_jacobian(model, views, theta, keypoints=kp)
-    _, w = _huber(r, n_img)
+    _, w = _robust(r, n_img)
     A, g = _normal_equations(np.ascontiguousarray(J), w, r)
     r2, A2, g2, n2 = normal_equations(model, views, theta, HUBER_PX, kp)
     assert n2 == n_img
