@@ -11,8 +11,8 @@ For each camera at one pyramid level (:class:`View`):
   their distance to the nearest projected capsule (closed form: distance to the projected
   axis segment less the projected radius, clipped at 0).
 
-Residuals are in full-resolution pixels at every level. The robust loss (Huber) is applied
-by the solver; the priors (:func:`prior_residuals`) are in the same pixel-equivalent units.
+Residuals are in full-resolution pixels at every level. The robust losses are applied by
+the solver (Huber on ``E_out``, Cauchy on ``E_cover``: ``solve.COVER_CAUCHY_PX``); the priors (:func:`prior_residuals`) are in the same pixel-equivalent units.
 """
 
 from __future__ import annotations

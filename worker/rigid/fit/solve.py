@@ -67,9 +67,12 @@ HUBER_PX = 3.0
 #: outline's). Its pull fades beyond the scale (the Huber's stays constant): a silhouette
 #: region no body part is near, a cast shadow on the floor most often, no longer drags a
 #: limb across the image to it (dev generator kicks under noise, the raised foot pulled
-#: down to the shadow under it: 49.9 / 40.5 -> 17.4 / 22.5 mm; the dev noise groups
-#: 26.7 -> 19.8, MakeHuman's 33.9 -> 30.6, the clean ones level).
-COVER_CAUCHY_PX = 6.0
+#: down to the shadow under it: 50.6 / 40.5 -> 19.7 / 25.3 mm; dev noise groups 26.1 ->
+#: 20.7, MakeHuman's 33.8 -> 31.4, the clean ones level). 6 px did as well on dev (20.0 /
+#: 30.5); 9 and 12 worse (MakeHuman's clean jump 36 -> 91-94 mm). The cost: a limb the
+#: start misplaces far from its silhouette is pulled back less (the real capture's
+#: single frames 43 -> 44 mm median here, 46 at 6 px: its starts miss an arm more often).
+COVER_CAUCHY_PX = 7.5
 #: Iterations per hypothesis on the coarse level, and for the two finalists on the fine one.
 COARSE_ITERS, FINE_ITERS = 4, 8
 LEVELS = (0.25, 0.5)
