@@ -5,6 +5,7 @@
     .venv/bin/python bench/accuracy.py                    # every group, ~10 min on 2 cores
     .venv/bin/python bench/accuracy.py --skeleton thinning  # only the 3-D thinning baseline
     .venv/bin/python bench/accuracy.py --noise-parts --skeleton ours  # noise kinds one by one
+    .venv/bin/python bench/accuracy.py --split dev --more --fit --family generator  # +110 dev frames
 
 Each frame is rendered (fixed seeds) and run as a job runs it (``ours``:
 ``hullskel.worker.pipeline.run_frame``: carve, repulsive-force curve skeleton, rigid stage,
@@ -267,10 +268,32 @@ NOISE_PARTS = {
 #: the stature, arms 0.8-1.2, a big head), the stand-in for the test split's CesiumMan (a
 #: test-only body, never tuned on); seeds of their own, the three upright settings.
 STYLISED = {"seeds": (6, 7), "groups": ("styl_clean7", "styl_noise7", "styl_cams4")}
+#: ``--more`` (dev split only): more generator frames on seeds no split uses, for a choice
+#: the dev split's groups of ten leave open (one frame moves a group's mean by a tenth of its
+#: change): the five upright poses of a random subject per seed, turned by a pose- and
+#: seed-dependent yaw, under the noise preset (70 frames) and with 4 clean cameras (40).
+MORE = {
+    "more_noise7": (tuple(range(20, 34)), 7, "realistic"),
+    "more_cams4": (tuple(range(20, 28)), 4, None),
+}
 GROUPS = (
     "clean7", "noise7", "cams4", *STYLISED["groups"], "distort8", "calib7", "hands_up", "mocap",
-    "hard", *NOISE_PARTS,
+    "hard", *MORE, *NOISE_PARTS,
 )  # fmt: skip
+
+
+def more_frames() -> list[tuple[str, dict]]:
+    """(group, make_capture kwargs) of ``--more``'s frames (:data:`MORE`)."""
+    out = []
+    for group, (seeds, n_cameras, noise) in MORE.items():
+        for seed in seeds:
+            for i, pose in enumerate(UPRIGHT):
+                kw = dict(pose=pose, n_cameras=n_cameras, seed=seed, subject="random")
+                kw["yaw_deg"] = (37.0 * (i + 1) + 13.0 * seed) % 360.0
+                if noise:
+                    kw["noise"] = noise
+                out.append((group, kw))
+    return out
 
 
 def frames(quick: bool, noise_parts: bool = False, split: str = "test") -> list[tuple[str, dict]]:
@@ -479,6 +502,11 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="instead: each kind of silhouette noise alone, upright frames (generator only)",
     )
+    ap.add_argument(
+        "--more",
+        action="store_true",
+        help="with --split dev: 110 more generator frames on seeds no split uses (MORE)",
+    )
     ap.add_argument("--json", metavar="PATH", help="also write the per-group figures as JSON")
     ap.add_argument(
         "--fill-holes",
@@ -487,6 +515,8 @@ def main(argv: list[str] | None = None) -> int:
         help="silhouette hole filling in px (default: the pipeline's; 0: off)",
     )
     args = ap.parse_args(argv)
+    if args.more and args.split != "dev":
+        ap.error("--more adds dev frames: use it with --split dev")
     # the pipeline's own carving stage: silhouette hole filling, then the exact carve
     from hullskel.worker.params import PipelineError, parse_params
     from hullskel.worker.pipeline import carve_stage
@@ -508,6 +538,8 @@ def main(argv: list[str] | None = None) -> int:
     for fam in families:
         if fam == "generator":
             todo += [(fam, g, kw) for g, kw in frames(args.quick, args.noise_parts, args.split)]
+            if args.more:
+                todo += [(fam, g, kw) for g, kw in more_frames()]
             continue
         from hullskel.worker.synthetic.meshes import data_available
 

@@ -67,3 +67,28 @@ def test_take_accuracy_bench_runs(tmp_path):
         "--split", "dev", "--family", "generator", "--span", "0.5:0.5", "--resolution", "48",
     )  # fmt: skip
     assert out.count("| generator | crawl |") == 1 and "| generator | roll |" in out, out
+
+
+def test_the_more_dev_frames_share_no_seed_with_any_split():
+    """``accuracy.py --more``: 110 dev frames on seeds of their own (a subject, yaw and noise
+    draw per seed: none of the test split's, nor of the dev groups'), dev split only."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        import accuracy
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    more = accuracy.more_frames()
+    assert len(more) == 110
+    assert {g for g, _ in more} == {"more_noise7", "more_cams4"}
+    used = {
+        kw["seed"] for split in ("dev", "test") for _, kw in accuracy.frames(False, split=split)
+    }
+    used |= {
+        kw["seed"] for split in ("dev", "test") for _, kw in accuracy.frames(False, True, split)
+    }
+    assert used and not used & {kw["seed"] for _, kw in more}
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "accuracy.py"), "--more", "--split", "test"],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert r.returncode != 0 and "--split dev" in r.stderr
