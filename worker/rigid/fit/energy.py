@@ -12,7 +12,8 @@ For each camera at one pyramid level (:class:`View`):
   axis segment less the projected radius, clipped at 0).
 
 Residuals are in full-resolution pixels at every level. The robust losses are applied by
-the solver (Huber on ``E_out``, Cauchy on ``E_cover``: ``solve.COVER_CAUCHY_PX``); the priors (:func:`prior_residuals`) are in the same pixel-equivalent units.
+the solver (Huber on ``E_out``, Cauchy on ``E_cover``: ``solve.COVER_CAUCHY_PX``); the
+priors (:func:`prior_residuals`) are in the same pixel-equivalent units.
 """
 
 from __future__ import annotations
@@ -385,8 +386,7 @@ def image_residuals(model: BodyModel, views: list[View], pose: Pose) -> tuple[np
     same[0] = False
     packed = getattr(views, "packed", None)
     if packed is not None:  # every view in one call
-        n_out = len(views) * a.shape[1] * (2 * len(STATIONS) + 2)
-        return _views_kernel(*packed, a, b, radii, STATIONS, same), n_out
+        return _views_kernel(*packed, a, b, radii, STATIONS, same), n_outline(views, model)
     outs, covs = [], []
     for v in views:
         o, c = _view_kernel(

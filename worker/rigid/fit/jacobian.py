@@ -33,8 +33,8 @@ same forward difference as step 1.
 
 The solver does not need the Jacobian itself but its normal equations: with
 :func:`normal_equations` each row goes into ``J^T W J`` and ``J^T W r`` (IRLS weights:
-Huber, or Cauchy on ``E_cover``'s rows) as it is made, over its capsule's parameters only, and every view of a level is
-done in one compiled call; :func:`residuals_and_jacobian` materialises the Jacobian (the
+Huber, or Cauchy on ``E_cover``'s rows) as it is made, over its capsule's parameters only,
+and every view of a level is done in one compiled call; :func:`residuals_and_jacobian` materialises the Jacobian (the
 tests' twin, and the finite-difference checks).
 """
 
@@ -254,9 +254,9 @@ def _view_jacobian_kernel(
     with the row's Huber IRLS weight ``w`` at that threshold (an ``E_cover`` row's, with
     ``cover`` > 0, its Cauchy weight at that scale, as ``solve._robust``). A row is
     ``c^T G[k]``, ``c`` its 6 coefficients on capsule ``k``'s primitives, so the rows are
-    summed per capsule in the primitives (``M[k] += w c c^T``, ``b[k] += w r c``: 27 products a row instead
-    of ~6 n + n^2 / 2 for the row's ``n`` live parameters) and ``H += G^T M G``,
-    ``g += G^T b`` once per capsule at the end."""
+    summed per capsule in the primitives (``M[k] += w c c^T``, ``b[k] += w r c``: 27
+    products a row instead of ~6 n + n^2 / 2 for the row's ``n`` live parameters) and
+    ``H += G^T M G``, ``g += G^T b`` once per capsule at the end."""
     nk = A.shape[0]
     P = dA.shape[0]
     ns = stations.shape[0]

@@ -184,14 +184,10 @@ def _robust(r: np.ndarray, n_img: int, n_out: int | None = None) -> tuple[float,
     the priors. ``n_out``: the outline's rows (``energy.n_outline``); None: all Huber."""
     k = _cover_from(n_img, n_out)
     a = np.abs(r[:n_img])
-    c_img = np.where(a <= HUBER_PX, 0.5 * a * a, HUBER_PX * (a - 0.5 * HUBER_PX))
     w = np.ones_like(r)
     w[:n_img] = np.where(a <= HUBER_PX, 1.0, HUBER_PX / np.maximum(a, 1e-12))
-    if k < n_img:
-        q = a[k:] / COVER_CAUCHY_PX
-        c_img[k:] = 0.5 * COVER_CAUCHY_PX**2 * np.log1p(q * q)
-        w[k:n_img] = 1.0 / (1.0 + q * q)
-    return float(c_img.sum() + 0.5 * np.sum(r[n_img:] ** 2)), w
+    w[k:n_img] = 1.0 / (1.0 + (a[k:] / max(COVER_CAUCHY_PX, 1e-12)) ** 2)
+    return float(_costs_numpy(r[None], n_img, n_out)[0]), w
 
 
 def _costs(R: np.ndarray, n_img: int, n_out: int | None = None) -> np.ndarray:
@@ -563,6 +559,18 @@ def hypotheses(
     return out
 
 
+#: The joints that move with the trunk when a start slides or turns it.
+_TRUNK = ("torso", "neck", "left_shoulder", "right_shoulder", "left_hip", "right_hip")
+
+
+def _head_slide(end: np.ndarray, neck: np.ndarray, axis: np.ndarray, L: dict[str, float]) -> float:
+    """How far (world, along the unit ``axis``) the trunk slides for its head to sit where
+    a head's chain ends: the chain ends inside the head a little past its centre (the rigid
+    stage's HEAD_BELOW_SKELETON_END statures; the stature from the legs by the sheet's share)."""
+    past = HEAD_BELOW_SKELETON_END * (L["hip_knee"] + L["knee_ankle"]) / _LEG_SHARE
+    return float((end - neck) @ axis) - L["neck_head"] - past
+
+
 #: An arm hanging at this many radians out from the trunk's side (a relaxed stance:
 #: ANTHROPOMETRY.md's arms hang close to the thighs).
 HANG_OUT = 0.15
@@ -579,12 +587,11 @@ def _head_on_chain_arms_hanging(
     the neck a head's length low (test generator, standing under noise: the neck 148 mm
     low, the hanging arm followed up the spine); the head-from-arm start keeps that neck
     and arm. None where the chain ends below that head (it would slide the trunk down)."""
-    past = HEAD_BELOW_SKELETON_END * (lengths["hip_knee"] + lengths["knee_ankle"]) / _LEG_SHARE
-    slide = float((end - J["neck"]) @ up) - lengths["neck_head"] - past
+    slide = _head_slide(end, J["neck"], up, lengths)
     if slide < 0.0:
         return None
     H = dict(J)
-    for n in ("torso", "neck", "left_shoulder", "right_shoulder", "left_hip", "right_hip"):
+    for n in _TRUNK:
         H[n] = J[n] + slide * up
     H["head"] = H["neck"] + lengths["neck_head"] * up
     for s in ("left", "right"):
@@ -839,17 +846,13 @@ def _start_from_ends(
     where its chain ends; each limb reaches from its shoulder or hip towards its chain's
     end (:func:`_limb_to`), the nearer end to the left one."""
     ends = {k: p[-1] for k, p in paths.items()}
-    trunk = ("torso", "neck", "left_shoulder", "right_shoulder", "left_hip", "right_hip")
     flip = float((ends[head] - centre) @ a) < 0.0
     axis = -a if flip else a
     H = dict(J)
     if flip:
-        H.update({n: _reflect(J[n], centre, a) for n in trunk})
-    # the head's chain ends inside the head a little past its centre (the rigid stage's
-    # HEAD_BELOW_SKELETON_END statures; the stature from the legs by the sheet's share)
-    past = HEAD_BELOW_SKELETON_END * (L["hip_knee"] + L["knee_ankle"]) / _LEG_SHARE
-    slide = float((ends[head] - H["neck"]) @ axis) - L["neck_head"] - past
-    for n in trunk:
+        H.update({n: _reflect(J[n], centre, a) for n in _TRUNK})
+    slide = _head_slide(ends[head], H["neck"], axis, L)
+    for n in _TRUNK:
         H[n] = H[n] + slide * axis
     H["head"] = H["neck"] + L["neck_head"] * _unit3(ends[head] - H["neck"], axis)
     lab = {"spine": ends[head]}
