@@ -795,8 +795,10 @@ def _report_bias(records, family: str = "generator") -> None:
     cells = []
     for g in sorted({r[2] for r in rs}, key=GROUPS.index):
         gr = [r for r in rs if r[2] == g]
-        big = max(float(np.abs(np.mean([r[7][n] for r in gr], axis=0)).max()) for n in JOINT_NAMES)
-        cells.append(f"{g} {big:.1f}")
+        means = {n: np.abs(np.mean([r[7][n] for r in gr], axis=0)) for n in JOINT_NAMES}
+        n = max(means, key=lambda k: float(means[k].max()))
+        axis = ("up", "fwd", "lat")[int(np.argmax(means[n]))]
+        cells.append(f"{g} {float(means[n].max()):.1f} ({n} {axis})")
     print(f"  largest |bias| per group: {', '.join(cells)} mm")
 
 

@@ -9,6 +9,7 @@ from hullskel.worker.params import InputError, parse_params
 from hullskel.worker.rigid.fit import fit_body
 from hullskel.worker.rigid.fit.energy import make_views, render_mask, residuals
 from hullskel.worker.rigid.fit.model import (
+    JI,
     LENGTH_PARAMS,
     N_PARAMS,
     N_PARAMS_FREE,
@@ -113,6 +114,68 @@ def test_a_left_right_swapped_start_gets_fixed(walk):
     assert f.hypothesis != "rigid"
     assert _left_right_ok(f.joints, truth)
     assert _mpjpe(f.joints, truth) < 25.0
+
+
+@pytest.mark.parametrize(
+    ("pose", "wrong"), [("stand", "forward"), ("arms_up", "down"), ("arms_up", "forward")]
+)
+def test_arms_started_wrong_are_re_seeded_hanging_and_raised(monkeypatch, pose, wrong):
+    """Arms the rigid stage sent the wrong way (merged with the trunk in the hull, a
+    chain run off into a phantom): from there the fit alone keeps them wrong (> 100 mm);
+    each arm re-seeded hanging and raised (``solve._reseed_arms``) lands where the
+    silhouettes have it."""
+    from hullskel.worker.rigid.fit import solve
+
+    cap = make_capture(pose, n_cameras=7, seed=3)
+    T = {n: np.asarray(v, float) for n, v in cap.joints.items()}
+    L = segment_lengths_of(T)
+    up = np.asarray(cap.rig.up, float)
+    fwd = np.cross(T["left_hip"] - T["right_hip"], up)
+    d = fwd / np.linalg.norm(fwd) if wrong == "forward" else -up
+    start = dict(T)
+    for s in ("left", "right"):
+        start[f"{s}_elbow"] = T[f"{s}_shoulder"] + L["shoulder_elbow"] * d
+        start[f"{s}_wrist"] = start[f"{s}_elbow"] + L["elbow_wrist"] * d
+    assert _mpjpe(start, T) > 150.0
+    f = fit_body(cap.rig, cap.silhouettes, start, 1750.0, None, L, up)
+    assert _mpjpe(f.joints, T) < 20.0
+    monkeypatch.setattr(solve, "ARM_RESEED_ITERS", 0)
+    without = fit_body(cap.rig, cap.silhouettes, start, 1750.0, None, L, up)
+    assert _mpjpe(without.joints, T) > 100.0  # the re-seeds this test is about are needed
+
+
+def test_limb_params_for_points_the_bones_along_the_given_directions(walk):
+    """``BodyModel.limb_params_for`` against the posed model itself: at a random pose,
+    each limb's parameters for two random directions give bones along them, and the
+    re-seeds' hanging arm points down, a little out from the side."""
+    from hullskel.worker.rigid.fit.model import LIMBS
+    from hullskel.worker.rigid.fit.solve import HANG_OUT, _hanging_params
+
+    model = BodyModel(walk.joints, segment_lengths_of(walk.joints), 1750.0, walk.rig.up)
+    rng = np.random.default_rng(2)
+    theta = rng.normal(0.0, 0.3, N_PARAMS)
+    for k, (name, *_) in enumerate(LIMBS):
+        t1, t2 = rng.normal(size=(2, 3))
+        t1, t2 = t1 / np.linalg.norm(t1), t2 / np.linalg.norm(t2)
+        th = theta.copy()
+        th[limb_slice(k)] = model.limb_params_for(theta, k, t1, t2)
+        u1, u2 = model.pose(th[None]).dirs[name]
+        np.testing.assert_allclose(u1[0], t1, atol=1e-9)
+        np.testing.assert_allclose(u2[0], t2, atol=1e-9)
+        # only that limb moved
+        others = [i for i in range(N_PARAMS) if i not in range(*limb_slice(k).indices(N_PARAMS))]
+        np.testing.assert_array_equal(th[others], theta[others])
+    up = np.asarray(walk.rig.up, float)
+    for k in (2, 3):
+        th = theta.copy()
+        th[limb_slice(k)] = _hanging_params(model, theta, k, up)
+        pose = model.pose(th[None])
+        u1, u2 = pose.dirs[LIMBS[k][0]]
+        np.testing.assert_allclose(u1, u2, atol=1e-9)  # straight
+        assert np.degrees(np.arccos(-u1[0] @ up)) == pytest.approx(np.degrees(HANG_OUT), abs=0.5)
+        J = pose.joints[0]
+        side = J[JI[LIMBS[k][1]]] - J[JI["neck"]]
+        assert (u1[0] @ (side - (side @ up) * up)) > 0.0  # out from the trunk's side
 
 
 def test_params_fit_is_checked():

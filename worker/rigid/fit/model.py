@@ -154,6 +154,17 @@ def _perp_basis(d: np.ndarray) -> np.ndarray:
     return np.stack([e1, _cross3(d, e1)], axis=1)
 
 
+def _swing(d: np.ndarray, t: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """The rotation vector (3,) turning unit ``d`` onto unit ``t`` about an axis
+    perpendicular to ``d`` (antiparallel: about ``basis``' first column, ``(3, 2)``)."""
+    c = _cross3(d, t)
+    s = float(np.linalg.norm(c))
+    ang = math.atan2(s, float(d @ t))
+    if s < 1e-9:
+        return basis[:, 0] * ang  # 0 when parallel, half a turn when antiparallel
+    return c / s * ang
+
+
 def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array(
         [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
@@ -362,6 +373,23 @@ class BodyModel:
                 put(f"{side}_forearm", p2, p3)
                 put(f"{side}_hand", p3 + 0.012 * H * u2, p3 + 0.09 * H * u2)
         return a, b
+
+    def limb_params_for(
+        self, theta: np.ndarray, k: int, t1: np.ndarray, t2: np.ndarray
+    ) -> np.ndarray:
+        """Limb ``k``'s four parameters (:func:`limb_slice`) that point its upper and
+        lower bone along the world unit directions ``t1`` and ``t2`` when the rest of the
+        body is posed by ``theta``: each bone's swing is the shortest rotation of its rest
+        direction onto the target in its parent's frame (an axis perpendicular to the
+        rest direction, so its two swing coordinates hold it exactly)."""
+        th = np.asarray(theta, dtype=np.float64)
+        R0 = rodrigues(th[SL_ROOT])
+        parent = R0 if LIMBS[k][4] == "pelvis" else R0 @ rodrigues(th[SL_SPINE])
+        d1, b1, _l1, d2, b2, _l2 = self.limb_rest[k]
+        w1 = _swing(d1, parent.T @ unit(np.asarray(t1, dtype=np.float64)), b1)
+        G1 = parent @ rodrigues(w1)
+        w2 = _swing(d2, G1.T @ unit(np.asarray(t2, dtype=np.float64)), b2)
+        return np.r_[b1.T @ w1, b2.T @ w2]
 
     def joints_dict(self, theta: np.ndarray) -> dict[str, np.ndarray]:
         J = self.pose(np.asarray(theta)[None]).joints[0]

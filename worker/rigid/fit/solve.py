@@ -51,11 +51,13 @@ from hullskel.worker.rigid.fit.model import (
     CAPSULE_INDEX,
     CAPSULES,
     JI,
+    LIMBS,
     N_LENGTHS,
     N_PARAMS,
     N_PARAMS_FREE,
     SCALED,
     BodyModel,
+    limb_slice,
 )
 from hullskel.worker.rigid.priors import LENGTH_RATIOS
 from hullskel.worker.rigid.skeleton import HEAD_BELOW_SKELETON_END
@@ -594,7 +596,38 @@ def _head_on_chain_arms_hanging(
     for n in _TRUNK:
         H[n] = J[n] + slide * up
     H["head"] = H["neck"] + lengths["neck_head"] * up
-    for s in ("left", "right"):
+    return _arms_hanging(H, lengths, up)
+
+
+#: Arm re-seeds (:func:`_reseed_arms`): coarse iterations of each (0: none); a re-seed
+#: further than this factor behind the fit after its first iteration is dropped there;
+#: fine iterations after one is kept.
+ARM_RESEED_ITERS, ARM_RESEED_PRUNE, ARM_RESEED_POLISH = 3, 1.5, 2
+_ARM_LIMBS = (2, 3)  # LIMBS' arms
+
+
+def _hanging_params(model: BodyModel, theta: np.ndarray, k: int, up: np.ndarray) -> np.ndarray:
+    """Limb ``k``'s (an arm's) four parameters that hold it straight along minus ``up``
+    from its shoulder (hanging; ``-up``: raised), :data:`HANG_OUT` out from the trunk's
+    side, the body posed by ``theta``."""
+    J = model.pose(np.asarray(theta)[None]).joints[0]
+    up = np.asarray(up, dtype=np.float64) / max(float(np.linalg.norm(up)), 1e-12)
+    side = J[JI[LIMBS[k][1]]] - J[JI["neck"]]
+    side = side - float(side @ up) * up
+    d = _unit3(-up + HANG_OUT * _unit3(side, np.zeros(3)), -up)
+    return model.limb_params_for(theta, k, d, d)
+
+
+def _arms_hanging(
+    J: dict[str, np.ndarray],
+    lengths: dict[str, float],
+    up: np.ndarray,
+    sides: tuple[str, ...] = ("left", "right"),
+) -> dict[str, np.ndarray]:
+    """``J`` with the arms of ``sides`` straight down from their shoulders (along minus
+    the unit ``up``), :data:`HANG_OUT` out from the trunk's side."""
+    H = dict(J)
+    for s in sides:
         side = H[f"{s}_shoulder"] - H["neck"]
         side = side - float(side @ up) * up
         d = _unit3(-up + HANG_OUT * _unit3(side, np.zeros(3)), -up)
@@ -1057,6 +1090,11 @@ def fit_body(
             rel_stop=rel_stop, keypoints=kp,
         )  # fmt: skip
         iters += n
+    if ARM_RESEED_ITERS:
+        theta, best_cost, n = _reseed_arms(
+            model, coarse, fine, theta, best_cost, up, jacobian, rel_stop, kp
+        )
+        iters += n
     R, n_img = residuals(model, fine, theta[None])
     n_res = max(n_img, 1)
     # the silhouettes' (and priors') part: a take flags frames by it, as without keypoints
@@ -1086,6 +1124,76 @@ def fit_body(
         lengths=model.lengths_at(theta),
         keypoints=len(kp) if kp is not None else 0,
     )
+
+
+def _reseed_arms(
+    model: BodyModel,
+    coarse: list[View],
+    fine: list[View],
+    theta: np.ndarray,
+    cost: float,
+    up: np.ndarray,
+    jacobian: str,
+    rel_stop: float,
+    kp,
+) -> tuple[np.ndarray, float, int]:
+    """(theta, fine cost, iterations) after each arm of the fitted ``theta`` (fine cost
+    ``cost``) was let hang from its shoulder and raised straight up
+    (:func:`_hanging_params`), each re-seed solved for :data:`ARM_RESEED_ITERS` coarse
+    iterations (dropped after the first when :data:`ARM_RESEED_PRUNE` times behind) and
+    kept where its coarse cost is below the fit's; after one is kept, the whole body
+    :data:`ARM_RESEED_POLISH` fine iterations on, and kept only if its fine cost is below
+    ``cost`` too.
+
+    Why: an arm near the trunk merges with it in the hull and its chain runs along the
+    trunk or into a phantom; an arm raised over the head on a tilted body is taken apart
+    the same way. The fit from there keeps the arm in that basin: the real capture's
+    frames 23-30 (left arm hanging, fitted 320 mm off) and 39-56 (right arm raised over
+    the head, fitted hanging). Per arm, not as hypotheses of the whole body: one arm's
+    answer must not decide the other's, and hypotheses that differ only in an arm
+    outranked dev relabellings (a MakeHuman 4-camera punch 150 -> 246 mm). After the free
+    lengths, not before: on the coarse fixed-length fits a hanging arm beat MakeHuman's
+    punching arm (the sheet's arm 1.4x its upper arm: the extended arm overshot the fist),
+    dev MakeHuman clean 24.4 -> 31.5 mm."""
+    n_out = n_outline(coarse, model)
+
+    def cost_at(T: np.ndarray) -> float:
+        R, n_img = residuals(model, coarse, T[None])
+        if kp is not None:
+            R = np.hstack([R, kp.residuals(model.pose(T[None]).joints)])
+        return float(_costs(R, n_img, n_out)[0])
+
+    here, start, iters = cost_at(theta), theta, 0
+    for k in _ARM_LIMBS:
+        seeds = []
+        for direction in (up, -np.asarray(up, dtype=np.float64)):
+            t = theta.copy()
+            t[limb_slice(k)] = _hanging_params(model, theta, k, direction)
+            seeds.append(t)
+        for t in seeds:
+            st: dict = {}
+            t, c, n = levenberg_marquardt(
+                model, coarse, t, 1, jacobian=jacobian, rel_stop=rel_stop, keypoints=kp,
+                state=st,
+            )  # fmt: skip
+            iters += n
+            if c > ARM_RESEED_PRUNE * here:
+                continue
+            if not st["converged"]:
+                t, c, n = levenberg_marquardt(
+                    model, coarse, t, ARM_RESEED_ITERS - 1, st["lam"], jacobian=jacobian,
+                    rel_stop=rel_stop, keypoints=kp,
+                )  # fmt: skip
+                iters += n
+            if c < here:
+                here, theta = c, t
+    if theta is start:
+        return theta, cost, iters
+    t, c, n = levenberg_marquardt(
+        model, fine, theta, ARM_RESEED_POLISH, jacobian=jacobian, rel_stop=rel_stop,
+        keypoints=kp,
+    )  # fmt: skip
+    return (t, c, iters + n) if c < cost else (start, cost, iters + n)
 
 
 def _lr_of(name: str) -> tuple[bool, bool]:
