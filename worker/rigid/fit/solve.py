@@ -398,6 +398,9 @@ def levenberg_marquardt(
                 if state is not None:
                     state["converged"] = True
                 break
+            if done == iterations:  # no step follows: the linearisation would go unused
+                cost = float(ct[k])
+                break
             r, A, g, _ = linearise(theta)
             cost = float(_costs(r[None], n_img, n_out)[0])
         else:
