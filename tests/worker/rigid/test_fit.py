@@ -144,6 +144,61 @@ def test_arms_started_wrong_are_re_seeded_hanging_and_raised(monkeypatch, pose, 
     assert _mpjpe(without.joints, T) > 100.0  # the re-seeds this test is about are needed
 
 
+def test_an_elbow_bent_the_wrong_way_is_flipped(monkeypatch):
+    """The dev split's punch at 0.7 (DeepMimic, 7 cameras): the fit bends the left elbow
+    up where it hangs down, the wrist near its place (elbow 356 mm off); the re-seed with
+    that elbow turned half a turn about the shoulder-wrist line (``solve._elbow_flipped``)
+    takes it back."""
+    from hullskel.worker.pipeline import run_frame
+    from hullskel.worker.rigid.fit import solve
+    from hullskel.worker.synthetic.mocap import clip_frames
+
+    try:
+        fr = clip_frames("punch", "deepmimic")
+    except FileNotFoundError:
+        pytest.skip("DeepMimic clip 'punch' absent")
+    cap = make_capture(fr[int(0.7 * (len(fr) - 1))], n_cameras=7, seed=3)
+
+    def elbow_mm() -> float:
+        r = run_frame(cap.rig, cap.silhouettes, {})
+        return float(
+            np.linalg.norm(np.asarray(r["joints"]["left_elbow"]) - cap.joints["left_elbow"])
+        )
+
+    assert elbow_mm() < 40.0
+    monkeypatch.setattr(solve, "ELBOW_FLIP", False)
+    assert elbow_mm() > 200.0  # the flipped seed is what this test is about
+
+
+def test_the_flipped_seed_keeps_the_limb_end_and_mirrors_its_middle_joint(walk):
+    """``solve._elbow_flipped`` on the posed model: the wrist (ankle) stays, the elbow (knee)
+    lands at its mirror image through the root-to-end line, nothing else moves; a straight
+    limb gets no such seed."""
+    from hullskel.worker.rigid.fit.model import LIMBS
+    from hullskel.worker.rigid.fit.solve import _elbow_flipped
+
+    model = BodyModel(walk.joints, segment_lengths_of(walk.joints), 1750.0, walk.rig.up)
+    rng = np.random.default_rng(5)
+    theta = rng.normal(0.0, 0.2, N_PARAMS)
+    for k, (_name, j1, j2, j3, _parent) in enumerate(LIMBS):
+        th = theta.copy()
+        th[limb_slice(k).start + 2] = 0.9  # bend the distal bone well
+        J = model.pose(th[None]).joints[0]
+        f = _elbow_flipped(model, th, k)
+        assert f is not None
+        J2 = model.pose(f[None]).joints[0]
+        a, e, w = J[JI[j1]], J[JI[j2]], J[JI[j3]]
+        np.testing.assert_allclose(J2[JI[j3]], w, atol=1e-6)
+        axis = (w - a) / np.linalg.norm(w - a)
+        np.testing.assert_allclose(J2[JI[j2]], a + 2 * ((e - a) @ axis) * axis - (e - a), atol=1e-6)
+        moved = {JI[j2], JI[j3]}
+        np.testing.assert_allclose(np.delete(J2, list(moved), 0), np.delete(J, list(moved), 0))
+        straight = theta.copy()
+        d = (w - a) / np.linalg.norm(w - a)
+        straight[limb_slice(k)] = model.limb_params_for(theta, k, d, d)
+        assert _elbow_flipped(model, straight, k) is None
+
+
 def test_limb_params_for_points_the_bones_along_the_given_directions(walk):
     """``BodyModel.limb_params_for`` against the posed model itself: at a random pose,
     each limb's parameters for two random directions give bones along them, and the

@@ -609,6 +609,36 @@ ARM_RESEED_ITERS, ARM_RESEED_PRUNE, ARM_RESEED_POLISH = 3, 1.5, 2
 _ARM_LIMBS = (2, 3)  # LIMBS' arms
 
 
+#: On an upright body each bent arm is re-seeded with its elbow flipped as well
+#: (:func:`_elbow_flipped`): dev generator punch 53.4 -> 15.3 mm (the left elbow bent up
+#: where it hangs, 356 mm off), a stylised 4-camera kick 44.7 -> 36.4, MakeHuman's
+#: 4-camera jump 51.9 -> 32.7; on bodies that are not upright it cost dev MakeHuman's
+#: crawls and rolls 16-20 mm each, so there it is not tried.
+ELBOW_FLIP = True
+#: A bent limb's flipped seed (:func:`_elbow_flipped`) only where it bends by more than this
+#: many radians.
+FLIP_MIN_BEND = 0.35
+
+
+def _elbow_flipped(model: BodyModel, theta: np.ndarray, k: int) -> np.ndarray | None:
+    """``theta`` with limb ``k``'s middle joint (elbow, knee) turned half a turn about the
+    line from its root to its end, the end kept: the two bones' other solution for the same
+    end, which the silhouettes of a bent limb seen edge-on hardly tell apart. None for a
+    limb bent by less than :data:`FLIP_MIN_BEND`."""
+    J = model.pose(np.asarray(theta)[None]).joints[0]
+    _name, j1, j2, j3, _parent = LIMBS[k]
+    a, e, w = J[JI[j1]], J[JI[j2]], J[JI[j3]]
+    u1, u2 = _unit3(e - a, np.zeros(3)), _unit3(w - e, np.zeros(3))
+    if float(u1 @ u2) > math.cos(FLIP_MIN_BEND):
+        return None
+    axis = _unit3(w - a, u1)
+    v = e - a
+    e2 = a + 2.0 * float(v @ axis) * axis - v  # v turned half a turn about the axis
+    t = theta.copy()
+    t[limb_slice(k)] = model.limb_params_for(theta, k, _unit3(e2 - a, u1), _unit3(w - e2, u2))
+    return t
+
+
 def _hanging_params(model: BodyModel, theta: np.ndarray, k: int, up: np.ndarray) -> np.ndarray:
     """Limb ``k``'s (an arm's) four parameters that hold it straight along minus ``up``
     from its shoulder (hanging; ``-up``: raised), :data:`HANG_OUT` out from the trunk's
@@ -1142,7 +1172,8 @@ def _reseed_arms(
 ) -> tuple[np.ndarray, float, int]:
     """(theta, fine cost, iterations) after each arm of the fitted ``theta`` (fine cost
     ``cost``) was let hang from its shoulder and raised straight up
-    (:func:`_hanging_params`), each re-seed solved for :data:`ARM_RESEED_ITERS` coarse
+    (:func:`_hanging_params`), and on an upright body bent the other way
+    (:data:`ELBOW_FLIP`), each re-seed solved for :data:`ARM_RESEED_ITERS` coarse
     iterations (dropped after the first when :data:`ARM_RESEED_PRUNE` times behind) and
     kept where its coarse cost is below the fit's; after one is kept, the whole body
     :data:`ARM_RESEED_POLISH` fine iterations on, and kept only if its fine cost is below
@@ -1167,12 +1198,20 @@ def _reseed_arms(
         return float(_costs(R, n_img, n_out)[0])
 
     here, start, iters = cost_at(theta), theta, 0
+    J0 = model.pose(theta[None]).joints[0]
+    trunk = J0[JI["neck"]] - 0.5 * (J0[JI["left_hip"]] + J0[JI["right_hip"]])
+    u = np.asarray(up, dtype=np.float64)
+    upright = float(_unit3(trunk, u) @ u) > RELABEL_COS * float(np.linalg.norm(u))
     for k in _ARM_LIMBS:
         seeds = []
         for direction in (up, -np.asarray(up, dtype=np.float64)):
             t = theta.copy()
             t[limb_slice(k)] = _hanging_params(model, theta, k, direction)
             seeds.append(t)
+        if ELBOW_FLIP and upright:
+            flipped = _elbow_flipped(model, theta, k)
+            if flipped is not None:
+                seeds.append(flipped)
         for t in seeds:
             st: dict = {}
             t, c, n = levenberg_marquardt(
