@@ -122,7 +122,7 @@ def test_a_left_right_swapped_start_gets_fixed(walk):
 def test_arms_started_wrong_are_re_seeded_hanging_and_raised(monkeypatch, pose, wrong):
     """Arms the rigid stage sent the wrong way (merged with the trunk in the hull, a
     chain run off into a phantom): from there the fit alone keeps them wrong (> 100 mm);
-    each arm re-seeded hanging and raised (``solve._reseed_arms``) lands where the
+    each arm re-seeded hanging and raised (``solve._reseed_limbs``) lands where the
     silhouettes have it."""
     from hullskel.worker.rigid.fit import solve
 
@@ -139,7 +139,7 @@ def test_arms_started_wrong_are_re_seeded_hanging_and_raised(monkeypatch, pose, 
     assert _mpjpe(start, T) > 150.0
     f = fit_body(cap.rig, cap.silhouettes, start, 1750.0, None, L, up)
     assert _mpjpe(f.joints, T) < 20.0
-    monkeypatch.setattr(solve, "ARM_RESEED_ITERS", 0)
+    monkeypatch.setattr(solve, "RESEED_ITERS", 0)
     without = fit_body(cap.rig, cap.silhouettes, start, 1750.0, None, L, up)
     assert _mpjpe(without.joints, T) > 100.0  # the re-seeds this test is about are needed
 
@@ -166,7 +166,7 @@ def test_an_elbow_bent_the_wrong_way_is_flipped(monkeypatch):
         )
 
     assert elbow_mm() < 40.0
-    monkeypatch.setattr(solve, "ELBOW_FLIP", False)
+    monkeypatch.setattr(solve, "FLIP_SEEDS", False)
     assert elbow_mm() > 200.0  # the flipped seed is what this test is about
 
 

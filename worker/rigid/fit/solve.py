@@ -602,19 +602,23 @@ def _head_on_chain_arms_hanging(
     return _arms_hanging(H, lengths, up)
 
 
-#: Arm re-seeds (:func:`_reseed_arms`): coarse iterations of each (0: none); a re-seed
+#: Limb re-seeds (:func:`_reseed_limbs`): coarse iterations of each (0: none); a re-seed
 #: further than this factor behind the fit after its first iteration is dropped there;
 #: fine iterations after one is kept.
-ARM_RESEED_ITERS, ARM_RESEED_PRUNE, ARM_RESEED_POLISH = 3, 1.5, 2
-_ARM_LIMBS = (2, 3)  # LIMBS' arms
+RESEED_ITERS, RESEED_PRUNE, RESEED_POLISH = 3, 1.5, 2
+#: The limbs in the order they are re-seeded (LIMBS' indices): the arms first, whose seeds
+#: move them most, then the legs' flips (legs first: a dev stylised 4-camera kick 21.1 ->
+#: 36.4 mm, MakeHuman's 4-camera group 46.0 -> 46.4).
+_RESEED_ORDER = (2, 3, 0, 1)
 
 
-#: On an upright body each bent arm is re-seeded with its elbow flipped as well
+#: On an upright body each bent limb is re-seeded with its elbow or knee flipped as well
 #: (:func:`_elbow_flipped`): dev generator punch 53.4 -> 15.3 mm (the left elbow bent up
-#: where it hangs, 356 mm off), a stylised 4-camera kick 44.7 -> 36.4, MakeHuman's
-#: 4-camera jump 51.9 -> 32.7; on bodies that are not upright it cost dev MakeHuman's
-#: crawls and rolls 16-20 mm each, so there it is not tried.
-ELBOW_FLIP = True
+#: where it hangs, 356 mm off), a stylised 4-camera kick 44.7 -> 21.1, MakeHuman's
+#: 4-camera jump 51.9 -> 32.7 and punch 149 -> 116 (the knees' flips: the kick and the
+#: punch); on bodies that are not upright the elbows' flips cost dev MakeHuman's crawls
+#: and rolls 16-20 mm each, so there none is tried.
+FLIP_SEEDS = True
 #: A bent limb's flipped seed (:func:`_elbow_flipped`) only where it bends by more than this
 #: many radians.
 FLIP_MIN_BEND = 0.35
@@ -1123,8 +1127,8 @@ def fit_body(
             rel_stop=rel_stop, keypoints=kp,
         )  # fmt: skip
         iters += n
-    if ARM_RESEED_ITERS:
-        theta, best_cost, n = _reseed_arms(
+    if RESEED_ITERS:
+        theta, best_cost, n = _reseed_limbs(
             model, coarse, fine, theta, best_cost, up, jacobian, rel_stop, kp
         )
         iters += n
@@ -1159,7 +1163,7 @@ def fit_body(
     )
 
 
-def _reseed_arms(
+def _reseed_limbs(
     model: BodyModel,
     coarse: list[View],
     fine: list[View],
@@ -1172,11 +1176,11 @@ def _reseed_arms(
 ) -> tuple[np.ndarray, float, int]:
     """(theta, fine cost, iterations) after each arm of the fitted ``theta`` (fine cost
     ``cost``) was let hang from its shoulder and raised straight up
-    (:func:`_hanging_params`), and on an upright body bent the other way
-    (:data:`ELBOW_FLIP`), each re-seed solved for :data:`ARM_RESEED_ITERS` coarse
-    iterations (dropped after the first when :data:`ARM_RESEED_PRUNE` times behind) and
+    (:func:`_hanging_params`), and on an upright body each bent limb (legs too) bent the
+    other way (:data:`FLIP_SEEDS`), each re-seed solved for :data:`RESEED_ITERS` coarse
+    iterations (dropped after the first when :data:`RESEED_PRUNE` times behind) and
     kept where its coarse cost is below the fit's; after one is kept, the whole body
-    :data:`ARM_RESEED_POLISH` fine iterations on, and kept only if its fine cost is below
+    :data:`RESEED_POLISH` fine iterations on, and kept only if its fine cost is below
     ``cost`` too.
 
     Why: an arm near the trunk merges with it in the hull and its chain runs along the
@@ -1202,13 +1206,14 @@ def _reseed_arms(
     trunk = J0[JI["neck"]] - 0.5 * (J0[JI["left_hip"]] + J0[JI["right_hip"]])
     u = np.asarray(up, dtype=np.float64)
     upright = float(_unit3(trunk, u) @ u) > RELABEL_COS * float(np.linalg.norm(u))
-    for k in _ARM_LIMBS:
+    for k in _RESEED_ORDER:
+        name = LIMBS[k][0]
         seeds = []
-        for direction in (up, -np.asarray(up, dtype=np.float64)):
+        for direction in (up, -np.asarray(up, dtype=np.float64)) if name.endswith("arm") else ():
             t = theta.copy()
             t[limb_slice(k)] = _hanging_params(model, theta, k, direction)
             seeds.append(t)
-        if ELBOW_FLIP and upright:
+        if FLIP_SEEDS and upright:
             flipped = _elbow_flipped(model, theta, k)
             if flipped is not None:
                 seeds.append(flipped)
@@ -1219,11 +1224,11 @@ def _reseed_arms(
                 state=st,
             )  # fmt: skip
             iters += n
-            if c > ARM_RESEED_PRUNE * here:
+            if c > RESEED_PRUNE * here:
                 continue
             if not st["converged"]:
                 t, c, n = levenberg_marquardt(
-                    model, coarse, t, ARM_RESEED_ITERS - 1, st["lam"], jacobian=jacobian,
+                    model, coarse, t, RESEED_ITERS - 1, st["lam"], jacobian=jacobian,
                     rel_stop=rel_stop, keypoints=kp,
                 )  # fmt: skip
                 iters += n
@@ -1232,7 +1237,7 @@ def _reseed_arms(
     if theta is start:
         return theta, cost, iters
     t, c, n = levenberg_marquardt(
-        model, fine, theta, ARM_RESEED_POLISH, jacobian=jacobian, rel_stop=rel_stop,
+        model, fine, theta, RESEED_POLISH, jacobian=jacobian, rel_stop=rel_stop,
         keypoints=kp,
     )  # fmt: skip
     return (t, c, iters + n) if c < cost else (start, cost, iters + n)
