@@ -149,8 +149,10 @@ class FitSummary(_Open):
     """The body fit's outcome: the labelling hypothesis that won, its energy (mean robust
     cost per residual, px^2), the solver's iterations, the stage's ms and the segment
     lengths of the fitted joints (rig units; measured from the silhouettes unless
-    ``params.subject.segment_lengths`` gave them) and how many 2-D keypoints
-    (``params.keypoints``) joined its energy."""
+    ``params.subject.segment_lengths`` gave them), how many 2-D keypoints
+    (``params.keypoints``) joined its energy, and the limbs re-seeded after the winner's fit
+    (limb -> "hanging", "raised" or "flipped": an arm let hang or raised, a bent limb's elbow
+    or knee turned the other way, kept where that explains the silhouettes better)."""
 
     hypothesis: str
     energy: float
@@ -158,6 +160,7 @@ class FitSummary(_Open):
     ms: float
     lengths: dict[str, float] | None = None
     keypoints: int = 0
+    reseeded: dict[str, str] = {}
 
 
 class Result(_Open):

@@ -171,6 +171,8 @@ def fit_stage(
             "lengths": {k: float(f"{v:.5g}") for k, v in f.lengths.items()},
             # the 2-D keypoints that joined the energy (params.keypoints; 0 without)
             "keypoints": f.keypoints,
+            # the limbs re-seeded after the winner's fit (hanging, raised, flipped)
+            "reseeded": dict(f.reseeded),
         },
     }
 

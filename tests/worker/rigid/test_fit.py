@@ -139,6 +139,8 @@ def test_arms_started_wrong_are_re_seeded_hanging_and_raised(monkeypatch, pose, 
     assert _mpjpe(start, T) > 150.0
     f = fit_body(cap.rig, cap.silhouettes, start, 1750.0, None, L, up)
     assert _mpjpe(f.joints, T) < 20.0
+    want = "hanging" if pose == "stand" else "raised"
+    assert f.reseeded == {"left_arm": want, "right_arm": want}, f.reseeded
     monkeypatch.setattr(solve, "RESEED_ITERS", 0)
     without = fit_body(cap.rig, cap.silhouettes, start, 1750.0, None, L, up)
     assert _mpjpe(without.joints, T) > 100.0  # the re-seeds this test is about are needed
@@ -159,15 +161,16 @@ def test_an_elbow_bent_the_wrong_way_is_flipped(monkeypatch):
         pytest.skip("DeepMimic clip 'punch' absent")
     cap = make_capture(fr[int(0.7 * (len(fr) - 1))], n_cameras=7, seed=3)
 
-    def elbow_mm() -> float:
+    def run() -> tuple[float, dict]:
         r = run_frame(cap.rig, cap.silhouettes, {})
-        return float(
-            np.linalg.norm(np.asarray(r["joints"]["left_elbow"]) - cap.joints["left_elbow"])
-        )
+        d = np.linalg.norm(np.asarray(r["joints"]["left_elbow"]) - cap.joints["left_elbow"])
+        return float(d), r["fit"]["reseeded"]
 
-    assert elbow_mm() < 40.0
+    mm, reseeded = run()
+    assert mm < 40.0 and reseeded.get("left_arm") == "flipped", (mm, reseeded)
     monkeypatch.setattr(solve, "FLIP_SEEDS", False)
-    assert elbow_mm() > 200.0  # the flipped seed is what this test is about
+    mm, reseeded = run()
+    assert mm > 200.0 and "flipped" not in reseeded.values()  # the flip is what this is about
 
 
 def test_the_flipped_seed_keeps_the_limb_end_and_mirrors_its_middle_joint(walk):
@@ -253,7 +256,10 @@ def test_pipeline_runs_the_fit_by_default_and_fit_false_gives_the_rigid_answer()
     on = run_frame(rig, sils, {"resolution": 48}, progress=lambda s, f: seen.append(s))
     off = run_frame(rig, sils, {"resolution": 48, "fit": False})
     assert "fit" in seen and seen.index("fit") > seen.index("rigid")
-    assert set(on["fit"]) == {"hypothesis", "energy", "iterations", "ms", "lengths", "keypoints"}
+    assert set(on["fit"]) == {
+        "hypothesis", "energy", "iterations", "ms", "lengths", "keypoints", "reseeded"
+    }  # fmt: skip
+    assert isinstance(on["fit"]["reseeded"], dict)
     assert on["fit"]["keypoints"] == 0  # no params.keypoints
     assert set(on["fit"]["lengths"]) == set(LENGTH_PARAMS)
     assert on["timings_ms"]["fit"] > 0

@@ -172,6 +172,9 @@ class FitResult:
     #: How many 2-D keypoints joined the energy (``params.keypoints`` on cameras of the rig
     #: with a confidence; 0 without).
     keypoints: int = 0
+    #: The limbs a re-seed moved after the winner's fit (:func:`_reseed_limbs`): limb name
+    #: (``left_arm``, ``right_leg``, ...) -> "hanging", "raised" or "flipped".
+    reseeded: dict[str, str] = field(default_factory=dict)
 
 
 def _cover_from(n_img: int, n_out: int | None) -> int:
@@ -1127,8 +1130,9 @@ def fit_body(
             rel_stop=rel_stop, keypoints=kp,
         )  # fmt: skip
         iters += n
+    reseeded: dict[str, str] = {}
     if RESEED_ITERS:
-        theta, best_cost, n = _reseed_limbs(
+        theta, best_cost, n, reseeded = _reseed_limbs(
             model, coarse, fine, theta, best_cost, up, jacobian, rel_stop, kp
         )
         iters += n
@@ -1160,6 +1164,7 @@ def fit_body(
         model=model,
         lengths=model.lengths_at(theta),
         keypoints=len(kp) if kp is not None else 0,
+        reseeded=reseeded,
     )
 
 
@@ -1173,8 +1178,9 @@ def _reseed_limbs(
     jacobian: str,
     rel_stop: float,
     kp,
-) -> tuple[np.ndarray, float, int]:
-    """(theta, fine cost, iterations) after each arm of the fitted ``theta`` (fine cost
+) -> tuple[np.ndarray, float, int, dict[str, str]]:
+    """(theta, fine cost, iterations, the re-seeds kept: limb -> "hanging", "raised" or
+    "flipped") after each arm of the fitted ``theta`` (fine cost
     ``cost``) was let hang from its shoulder and raised straight up
     (:func:`_hanging_params`), and on an upright body each bent limb (legs too) bent the
     other way (:data:`FLIP_SEEDS`), each re-seed solved for :data:`RESEED_ITERS` coarse
@@ -1202,6 +1208,7 @@ def _reseed_limbs(
         return float(_costs(R, n_img, n_out)[0])
 
     here, start, iters = cost_at(theta), theta, 0
+    kept: dict[str, str] = {}
     J0 = model.pose(theta[None]).joints[0]
     trunk = J0[JI["neck"]] - 0.5 * (J0[JI["left_hip"]] + J0[JI["right_hip"]])
     u = np.asarray(up, dtype=np.float64)
@@ -1209,15 +1216,16 @@ def _reseed_limbs(
     for k in _RESEED_ORDER:
         name = LIMBS[k][0]
         seeds = []
-        for direction in (up, -np.asarray(up, dtype=np.float64)) if name.endswith("arm") else ():
-            t = theta.copy()
-            t[limb_slice(k)] = _hanging_params(model, theta, k, direction)
-            seeds.append(t)
+        if name.endswith("arm"):
+            for how, direction in (("hanging", up), ("raised", -np.asarray(up, dtype=float))):
+                t = theta.copy()
+                t[limb_slice(k)] = _hanging_params(model, theta, k, direction)
+                seeds.append((how, t))
         if FLIP_SEEDS and upright:
             flipped = _elbow_flipped(model, theta, k)
             if flipped is not None:
-                seeds.append(flipped)
-        for t in seeds:
+                seeds.append(("flipped", flipped))
+        for how, t in seeds:
             st: dict = {}
             t, c, n = levenberg_marquardt(
                 model, coarse, t, 1, jacobian=jacobian, rel_stop=rel_stop, keypoints=kp,
@@ -1234,13 +1242,14 @@ def _reseed_limbs(
                 iters += n
             if c < here:
                 here, theta = c, t
+                kept[name] = how
     if theta is start:
-        return theta, cost, iters
+        return theta, cost, iters, {}
     t, c, n = levenberg_marquardt(
         model, fine, theta, RESEED_POLISH, jacobian=jacobian, rel_stop=rel_stop,
         keypoints=kp,
     )  # fmt: skip
-    return (t, c, iters + n) if c < cost else (start, cost, iters + n)
+    return (t, c, iters + n, kept) if c < cost else (start, cost, iters + n, {})
 
 
 def _lr_of(name: str) -> tuple[bool, bool]:
