@@ -627,12 +627,15 @@ FLIP_SEEDS = True
 FLIP_MIN_BEND = 0.35
 
 
-def _elbow_flipped(model: BodyModel, theta: np.ndarray, k: int) -> np.ndarray | None:
+def _elbow_flipped(
+    model: BodyModel, theta: np.ndarray, k: int, J: np.ndarray | None = None
+) -> np.ndarray | None:
     """``theta`` with limb ``k``'s middle joint (elbow, knee) turned half a turn about the
     line from its root to its end, the end kept: the two bones' other solution for the same
     end, which the silhouettes of a bent limb seen edge-on hardly tell apart. None for a
-    limb bent by less than :data:`FLIP_MIN_BEND`."""
-    J = model.pose(np.asarray(theta)[None]).joints[0]
+    limb bent by less than :data:`FLIP_MIN_BEND`. ``J``: the joints ``theta`` poses, where
+    the caller has them."""
+    J = model.pose(np.asarray(theta)[None]).joints[0] if J is None else J
     _name, j1, j2, j3, _parent = LIMBS[k]
     a, e, w = J[JI[j1]], J[JI[j2]], J[JI[j3]]
     u1, u2 = _unit3(e - a, np.zeros(3)), _unit3(w - e, np.zeros(3))
@@ -646,31 +649,34 @@ def _elbow_flipped(model: BodyModel, theta: np.ndarray, k: int) -> np.ndarray | 
     return t
 
 
-def _hanging_params(model: BodyModel, theta: np.ndarray, k: int, up: np.ndarray) -> np.ndarray:
+def _hang_dir(shoulder: np.ndarray, neck: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """The unit direction an arm hangs along from ``shoulder``: minus the unit ``up``,
+    :data:`HANG_OUT` out from the trunk's side (the neck-to-shoulder line made level)."""
+    side = shoulder - neck
+    side = side - float(side @ up) * up
+    return _unit3(-up + HANG_OUT * _unit3(side, np.zeros(3)), -up)
+
+
+def _hanging_params(
+    model: BodyModel, theta: np.ndarray, k: int, up: np.ndarray, J: np.ndarray | None = None
+) -> np.ndarray:
     """Limb ``k``'s (an arm's) four parameters that hold it straight along minus ``up``
     from its shoulder (hanging; ``-up``: raised), :data:`HANG_OUT` out from the trunk's
-    side, the body posed by ``theta``."""
-    J = model.pose(np.asarray(theta)[None]).joints[0]
+    side, the body posed by ``theta`` (joints ``J``, where the caller has them)."""
+    J = model.pose(np.asarray(theta)[None]).joints[0] if J is None else J
     up = np.asarray(up, dtype=np.float64) / max(float(np.linalg.norm(up)), 1e-12)
-    side = J[JI[LIMBS[k][1]]] - J[JI["neck"]]
-    side = side - float(side @ up) * up
-    d = _unit3(-up + HANG_OUT * _unit3(side, np.zeros(3)), -up)
+    d = _hang_dir(J[JI[LIMBS[k][1]]], J[JI["neck"]], up)
     return model.limb_params_for(theta, k, d, d)
 
 
 def _arms_hanging(
-    J: dict[str, np.ndarray],
-    lengths: dict[str, float],
-    up: np.ndarray,
-    sides: tuple[str, ...] = ("left", "right"),
+    J: dict[str, np.ndarray], lengths: dict[str, float], up: np.ndarray
 ) -> dict[str, np.ndarray]:
-    """``J`` with the arms of ``sides`` straight down from their shoulders (along minus
-    the unit ``up``), :data:`HANG_OUT` out from the trunk's side."""
+    """``J`` with both arms straight down from their shoulders (:func:`_hang_dir`, the unit
+    ``up``)."""
     H = dict(J)
-    for s in sides:
-        side = H[f"{s}_shoulder"] - H["neck"]
-        side = side - float(side @ up) * up
-        d = _unit3(-up + HANG_OUT * _unit3(side, np.zeros(3)), -up)
+    for s in ("left", "right"):
+        d = _hang_dir(H[f"{s}_shoulder"], H["neck"], up)
         H[f"{s}_elbow"] = H[f"{s}_shoulder"] + lengths["shoulder_elbow"] * d
         H[f"{s}_wrist"] = H[f"{s}_elbow"] + lengths["elbow_wrist"] * d
     return H
@@ -793,6 +799,12 @@ _CHAINS = ("spine", "left_arm", "right_arm", "left_leg", "right_leg")
 _LEG_SHARE = LENGTH_RATIOS["hip_knee"] + LENGTH_RATIOS["knee_ankle"]  # of the stature
 
 
+def _upright(trunk: np.ndarray, up: np.ndarray) -> bool:
+    """Whether a trunk (hip midpoint to neck, world) is within :data:`RELABEL_COS` of
+    ``up``."""
+    return float(trunk @ up) >= RELABEL_COS * float(np.linalg.norm(trunk) * np.linalg.norm(up))
+
+
 def _reflect(p: np.ndarray, centre: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """``p`` mirrored through the plane through ``centre`` normal to the unit ``axis``."""
     return p - 2.0 * float((p - centre) @ axis) * axis
@@ -864,7 +876,7 @@ def relabel_hypotheses(
     if np.linalg.norm(a) < 1e-9:
         return []
     leg = lengths["hip_knee"] + lengths["knee_ankle"]
-    if float(a @ up) >= RELABEL_COS * float(np.linalg.norm(a)):
+    if _upright(a, up):
         # upright: the rigid stage's labels lean on up, and hold -- unless its chains end
         # beyond its limbs' reach (a body curled upside down in a roll, taken as upright)
         labelled = {k: p[-1] for k, p in paths.items()}
@@ -1209,20 +1221,21 @@ def _reseed_limbs(
 
     here, start, iters = cost_at(theta), theta, 0
     kept: dict[str, str] = {}
-    J0 = model.pose(theta[None]).joints[0]
-    trunk = J0[JI["neck"]] - 0.5 * (J0[JI["left_hip"]] + J0[JI["right_hip"]])
-    u = np.asarray(up, dtype=np.float64)
-    upright = float(_unit3(trunk, u) @ u) > RELABEL_COS * float(np.linalg.norm(u))
+    up = np.asarray(up, dtype=np.float64)
+    J, posed = model.pose(theta[None]).joints[0], theta
+    upright = _upright(J[JI["neck"]] - 0.5 * (J[JI["left_hip"]] + J[JI["right_hip"]]), up)
     for k in _RESEED_ORDER:
         name = LIMBS[k][0]
+        if theta is not posed:  # a re-seed was kept: the body moved
+            J, posed = model.pose(theta[None]).joints[0], theta
         seeds = []
         if name.endswith("arm"):
-            for how, direction in (("hanging", up), ("raised", -np.asarray(up, dtype=float))):
+            for how, direction in (("hanging", up), ("raised", -up)):
                 t = theta.copy()
-                t[limb_slice(k)] = _hanging_params(model, theta, k, direction)
+                t[limb_slice(k)] = _hanging_params(model, theta, k, direction, J)
                 seeds.append((how, t))
         if FLIP_SEEDS and upright:
-            flipped = _elbow_flipped(model, theta, k)
+            flipped = _elbow_flipped(model, theta, k, J)
             if flipped is not None:
                 seeds.append(("flipped", flipped))
         for how, t in seeds:
